@@ -1,0 +1,397 @@
+"""One valve + asymmetric cylinder drive: spool dynamics, orifices and chamber continuity.
+
+Physics (MODEL-NOTES readings):
+
+- spool: :mod:`components.valve` (Appendix B), command delayed by the valve's pure delay plus the
+  optional command delay of section 3.2;
+- chambers (eqs. 2.40, 2.41)::
+
+      P_A' = beta(P_A)/V_A (Q_A + Q_Le - A_A x_p' + Q_rA)
+      P_B' = beta(P_B)/V_B (Q_B - Q_Le + A_B x_p' + Q_rB)
+
+  with ``Q_Le = C_Le (P_B - P_A)``, ``V_A = max(V_A0 + A_A x_p, V_min)``,
+  ``V_B = max(V_B0 - A_B x_p, V_min)``, ``beta`` of eqs. 2.43-2.45 and ``Q_r`` the flows of a port
+  relief valve (above ``p_relief``) and an anti-cavitation check valve (below
+  ``p_anticavitation``), both to/from tank with ``relief_conductance``;
+- output force on the mechanism ``f = P_A A_A - P_B A_B`` and the flow drawn from supply.
+
+Fixed-step integration (:meth:`ValveCylinder.step`)
+----------------------------------------------------
+The chamber equations are stiff: near zero pressure drop a fully open valve and a small chamber
+give time constants ``V / (beta dQ/dP)`` down to about 0.1 ms, ten times shorter than the 1 ms
+exchange step. Each step of length ``H`` is split into ``n = ceil(H / h_max)`` equal sub-steps
+(default ``h_max`` = 0.25 ms, so four per 1 ms step; any ``H > 0`` is accepted; measured
+   against a tight Radau solution of the same equations the error is first order in ``h_max``:
+   about 0.8 bar RMS in the chamber pressures for +-40 % command reversals every 0.2 s at
+   0.25 ms, 1.6 bar at 0.5 ms). In each sub-step
+
+1. the spool advances with its exact zero-order-hold discretisation (command held);
+2. the opening uses the mid-sub-step spool position; the volumes use the piston position
+   extrapolated to mid-sub-step with the (held) input velocity;
+3. each chamber pressure takes one *linearly implicit* (Rosenbrock-Euler) step,
+   ``dP = h f(P) / (1 - h df/dP)``, where ``df/dP`` holds the orifice and relief slopes. It is
+   L-stable, so the stiff orifice modes are damped however large ``h`` is, it is exact in the
+   steady state (``f = 0`` gives ``dP = 0``: a locked drive does not drift), and it costs one
+   function evaluation - a fixed, bounded cost per step;
+4. the flows reported for the sub-step are the linearised end-of-sub-step flows
+   ``Q(P) + Q'(P) dP``, exactly those that moved the pressure. The volume drawn from supply, the
+   volume returned to tank and the compressed volume therefore balance to round-off.
+
+Leakage across the piston is treated explicitly (its time constant is tens of seconds).
+Pressures are finally limited to ``[p_floor, p_ceiling]``; any volume removed by that hard limit
+is booked as relief flow, so the balance still closes.
+
+The continuous right-hand side :meth:`ValveCylinder.derivatives` describes the same physics for the
+monolithic reference simulation, which integrates it with a tight implicit solver and applies
+the delays to its zero-order-hold command record.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from .errors import InputRangeError
+from .fluid import BulkModulus
+from .parameters.hydraulics import DriveParams, drive_params
+from .valve import (
+    OrificeModel,
+    discretise,
+    opening,
+    signed_sqrt,
+    signed_sqrt_slope,
+    spool_state_space,
+)
+
+DEFAULT_H_MAX = 0.25e-3
+"""Default longest internal sub-step of the drive (s)."""
+
+
+def _finite(name: str, what: str, value: float) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputRangeError(f"drive {name}: {what} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise InputRangeError(f"drive {name}: {what} must be finite, got {v!r}")
+    return v
+
+
+class ValveCylinder:
+    """A valve-cylinder drive with its state, a checked fixed-step ``step`` and a continuous RHS.
+
+    Parameters
+    ----------
+    params : DriveParams or str
+        Parameter set, or the name of a thesis drive (boom, dipper, extender, bucket).
+    h_max : float
+        Longest internal sub-step (s); see the module docstring.
+
+    Attributes (outputs after the last step)
+    ----------------------------------------
+    p_a, p_b : chamber pressures (Pa, gauge)
+    force : ``p_a A_A - p_b A_B`` (N), positive pushes the piston out
+    q_s : mean flow drawn from the supply port over the last step (m^3/s)
+    q_t : mean flow returned to tank (valve return port and relief) over the last step (m^3/s)
+    x_v : spool position (%), clipped to +-100
+    """
+
+    def __init__(self, params: DriveParams | str = "dipper", *, h_max: float = DEFAULT_H_MAX):
+        if isinstance(params, str):
+            params = drive_params(params)
+        if not isinstance(params, DriveParams):
+            raise TypeError(f"params must be DriveParams or a drive name, got {params!r}")
+        if not (math.isfinite(h_max) and h_max > 0.0):
+            raise InputRangeError(f"drive {params.name}: h_max must be > 0, got {h_max!r}")
+        self.params = params
+        self.name = params.name
+        self.h_max = float(h_max)
+        cyl = params.cylinder
+        self.area_a = cyl.area_a
+        self.area_b = cyl.area_b
+        self.stroke = cyl.stroke
+        self._va0, self._vb0, self._vmin = cyl.v_a0, cyl.v_b0, cyl.v_min
+        self._cl = cyl.c_leak
+        self._beta = BulkModulus(params.fluid)
+        self.orifice = OrificeModel(params.valve)
+        self._ka, self._kb = self.orifice.k_a, self.orifice.k_b
+        self._ptr, self._db = self.orifice.p_tr, self.orifice.dead_band
+        self._g = params.relief_conductance
+        self._prel, self._pac = params.p_relief, params.p_anticavitation
+        self._pmin, self._pmax = params.p_floor, params.p_ceiling
+        self.delay = params.valve.spool.delay + params.valve.command_delay
+        self._a, self._b, self._c = spool_state_space(params.valve.spool)
+        self.n_spool = self._a.shape[0]
+        self._ix = int(np.flatnonzero(self._c)[0])  # index of x_v in the spool state
+        self._disc: dict[float, tuple[tuple[float, ...], tuple[float, ...]]] = {}
+        # state
+        self.spool = [0.0] * self.n_spool
+        self.p_a = 0.0
+        self.p_b = 0.0
+        self.time = 0.0
+        self._hist: deque[tuple[float, float]] = deque()
+        self._u0 = 0.0
+        # outputs
+        self.force = 0.0
+        self.q_s = 0.0
+        self.q_t = 0.0
+        self.x_v = 0.0
+        self.compressed_volume_change = 0.0  # bookkeeping of the last step (m^3)
+
+    # ------------------------------------------------------------------ initialisation
+    def null_pressures(self, force: float, p_s: float) -> tuple[float, float]:
+        """Chamber pressures that hold ``force`` with the spool centred.
+
+        For a matched, critically centred four-land valve the null pressures satisfy
+        ``P_A + P_B = P_S``; with ``P_A A_A - P_B A_B = force`` this gives
+        ``P_A = (force + A_B P_S) / (A_A + A_B)``. Raises :class:`InputRangeError` when the
+        force cannot be held at this supply pressure (it would need ``P_A`` outside ``[0, P_S]``).
+        """
+        force = _finite(self.name, "holding force", force)
+        p_s = _finite(self.name, "supply pressure p_s", p_s)
+        p_a = (force + self.area_b * p_s) / (self.area_a + self.area_b)
+        p_b = p_s - p_a
+        lo, hi = -self.area_b * p_s, self.area_a * p_s
+        if not (lo <= force <= hi) or p_s < 0.0:
+            raise InputRangeError(
+                f"drive {self.name}: holding force {force:.6g} N cannot be held at p_s = "
+                f"{p_s:.6g} Pa (needs a force in [{lo:.6g}, {hi:.6g}] N)"
+            )
+        return p_a, p_b
+
+    def initialize(self, *, p_s: float, x: float, force: float = 0.0, u: float = 0.0,
+                   t: float = 0.0) -> None:
+        """Start at rest: spool settled at command ``u``, pressures holding ``force`` at ``x``.
+
+        The command history seen by the delays is ``u`` for all earlier times.
+        """
+        u = _finite(self.name, "command u", u)
+        self.check_stroke(x)
+        self.p_a, self.p_b = self.null_pressures(force, p_s)
+        uc = min(max(u, -100.0), 100.0)
+        self.spool = [0.0] * self.n_spool
+        if self.n_spool == 3:
+            self.spool[0] = uc
+        self.spool[self._ix] = uc
+        self.time = float(t)
+        self._hist = deque()
+        self._u0 = uc
+        self.x_v = min(max(uc, -100.0), 100.0)
+        self.force = self.p_a * self.area_a - self.p_b * self.area_b
+        o = opening(self.x_v, self._db)
+        self.q_s = self.orifice.supply_flow(o, p_s, self.p_a, self.p_b)
+        self.q_t = 0.0
+        self.compressed_volume_change = 0.0
+
+    def check_stroke(self, x: float) -> float:
+        """Raise :class:`InputRangeError` unless ``0 <= x <= stroke``."""
+        x = _finite(self.name, "piston position x", x)
+        if not (-1e-9 <= x <= self.stroke + 1e-9):
+            raise InputRangeError(
+                f"drive {self.name}: piston position x = {x:.6g} m outside [0, {self.stroke}] m"
+            )
+        return x
+
+    # ------------------------------------------------------------------ state
+    def get_state(self) -> tuple:
+        """Complete state as plain data (for FMU get/set state and rollback)."""
+        return (tuple(self.spool), self.p_a, self.p_b, self.time, tuple(self._hist), self._u0,
+                self.force, self.q_s, self.q_t, self.x_v)
+
+    def set_state(self, state: tuple) -> None:
+        """Restore a state returned by :meth:`get_state`."""
+        spool, self.p_a, self.p_b, self.time, hist, self._u0, self.force, self.q_s, self.q_t, \
+            self.x_v = state
+        self.spool = list(spool)
+        self._hist = deque(hist)
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, u: float, p_s: float, x: float, v: float, h: float,
+             t: float | None = None) -> None:
+        """Advance one exchange step of length ``h`` (s) with all inputs held constant.
+
+        ``u`` valve command (%), clipped to +-100; ``p_s`` supply pressure (Pa); ``x`` piston
+        position (m) and ``v`` velocity (m/s) at the start of the step; ``t`` the time at the
+        start of the step (default: the drive's own clock). Raises :class:`InputRangeError`
+        (naming the drive and variable) for non-finite inputs, ``h <= 0``, ``x`` outside the
+        stroke or a negative supply pressure; the state is then unchanged.
+        """
+        name = self.name
+        u = _finite(name, "command u", u)
+        p_s = _finite(name, "supply pressure p_s", p_s)
+        x = self.check_stroke(x)
+        v = _finite(name, "piston velocity v", v)
+        h = _finite(name, "step size h", h)
+        if h <= 0.0:
+            raise InputRangeError(f"drive {name}: step size h must be > 0, got {h!r}")
+        if p_s < 0.0 or p_s > self._pmax:
+            raise InputRangeError(
+                f"drive {name}: supply pressure p_s = {p_s:.6g} Pa outside [0, {self._pmax:.6g}]"
+            )
+        if t is not None:
+            self.time = _finite(name, "time t", t)
+        self._step(min(max(u, -100.0), 100.0), p_s, x, v, h)
+
+    def _disc_for(self, hs: float):
+        key = round(hs, 15)
+        d = self._disc.get(key)
+        if d is None:
+            ad, bd = discretise(self._a, self._b, hs)
+            d = (tuple(ad.ravel().tolist()), tuple(bd.tolist()))
+            self._disc[key] = d
+        return d
+
+    def _delayed(self, t: float) -> float:
+        """Command in force at time ``t - delay`` (commands are held from their step start)."""
+        hist = self._hist
+        td = t - self.delay + 1e-9
+        while len(hist) > 1 and hist[1][0] <= td:
+            hist.popleft()
+        if hist and hist[0][0] <= td:
+            return hist[0][1]
+        return self._u0
+
+    def _step(self, u: float, p_s: float, x: float, v: float, h: float) -> None:
+        n = max(1, math.ceil(h / self.h_max - 1e-9))
+        hs = h / n
+        ad, bd = self._disc_for(hs)
+        t0 = self.time
+        delayed = self.delay > 0.0
+        if delayed:
+            self._hist.append((t0, u))
+        s = self.spool
+        ix = self._ix
+        three = self.n_spool == 3
+        ka, kb, ptr, db = self._ka, self._kb, self._ptr, self._db
+        aa, ab, cl, g = self.area_a, self.area_b, self._cl, self._g
+        prel, pac, pmin, pmax = self._prel, self._pac, self._pmin, self._pmax
+        va0, vb0, vmin = self._va0, self._vb0, self._vmin
+        beta = self._beta
+        p_a, p_b = self.p_a, self.p_b
+        vol_s = vol_t = vol_c = 0.0
+        for k in range(n):
+            uk = self._delayed(t0 + k * hs) if delayed else u
+            xv_old = s[ix]
+            if three:
+                s0, s1, s2 = s
+                s = [ad[0] * s0 + ad[1] * s1 + ad[2] * s2 + bd[0] * uk,
+                     ad[3] * s0 + ad[4] * s1 + ad[5] * s2 + bd[1] * uk,
+                     ad[6] * s0 + ad[7] * s1 + ad[8] * s2 + bd[2] * uk]
+            else:
+                s0, s1 = s
+                s = [ad[0] * s0 + ad[1] * s1 + bd[0] * uk, ad[2] * s0 + ad[3] * s1 + bd[1] * uk]
+            o = opening(0.5 * (xv_old + s[ix]), db)
+            xm = x + v * (k + 0.5) * hs
+            va = va0 + aa * xm
+            vb = vb0 - ab * xm
+            if va < vmin:
+                va = vmin
+            if vb < vmin:
+                vb = vmin
+            # port flows and their slopes with respect to the own chamber pressure
+            if o >= 0.0:
+                qa = ka * o * signed_sqrt(p_s - p_a, ptr)
+                da = -ka * o * signed_sqrt_slope(p_s - p_a, ptr)
+                qb = -kb * o * signed_sqrt(p_b, ptr)
+                db_ = -kb * o * signed_sqrt_slope(p_b, ptr)
+            else:
+                qa = ka * o * signed_sqrt(p_a, ptr)
+                da = ka * o * signed_sqrt_slope(p_a, ptr)
+                qb = -kb * o * signed_sqrt(p_s - p_b, ptr)
+                db_ = kb * o * signed_sqrt_slope(p_s - p_b, ptr)
+            # relief (to tank) and anti-cavitation (from tank) valves
+            ra = rb = 0.0
+            ga = gb = 0.0
+            if p_a > prel:
+                ra, ga = -g * (p_a - prel), -g
+            elif p_a < pac:
+                ra, ga = g * (pac - p_a), -g
+            if p_b > prel:
+                rb, gb = -g * (p_b - prel), -g
+            elif p_b < pac:
+                rb, gb = g * (pac - p_b), -g
+            leak = cl * (p_b - p_a)
+            ca = hs * beta(p_a) / va
+            cb = hs * beta(p_b) / vb
+            dpa = ca * (qa + ra + leak - aa * v) / (1.0 - ca * (da + ga))
+            dpb = cb * (qb + rb - leak + ab * v) / (1.0 - cb * (db_ + gb))
+            qa += da * dpa
+            qb += db_ * dpb
+            ra += ga * dpa
+            rb += gb * dpb
+            pa_new = p_a + dpa
+            pb_new = p_b + dpb
+            # hard limits: book the clipped compressed volume as relief flow
+            if pa_new > pmax or pa_new < pmin:
+                lim = pmax if pa_new > pmax else pmin
+                ra += (lim - pa_new) / ca
+                pa_new = lim
+            if pb_new > pmax or pb_new < pmin:
+                lim = pmax if pb_new > pmax else pmin
+                rb += (lim - pb_new) / cb
+                pb_new = lim
+            vol_c += hs * ((pa_new - p_a) / ca + (pb_new - p_b) / cb)
+            if o >= 0.0:
+                vol_s += hs * qa
+                vol_t -= hs * qb
+            else:
+                vol_s += hs * qb
+                vol_t -= hs * qa
+            vol_t -= hs * (ra + rb)
+            p_a, p_b = pa_new, pb_new
+        self.spool = s
+        self.p_a, self.p_b = p_a, p_b
+        self.time = t0 + h
+        xv = s[ix]
+        self.x_v = 100.0 if xv > 100.0 else (-100.0 if xv < -100.0 else xv)
+        self.force = p_a * aa - p_b * ab
+        self.q_s = vol_s / h
+        self.q_t = vol_t / h
+        self.compressed_volume_change = vol_c
+
+    # ------------------------------------------------------------------ continuous form
+    @property
+    def n_states(self) -> int:
+        """Number of continuous states: spool states then ``p_a``, ``p_b``."""
+        return self.n_spool + 2
+
+    def state_vector(self) -> np.ndarray:
+        """Continuous state ``[spool..., p_a, p_b]``."""
+        return np.array([*self.spool, self.p_a, self.p_b])
+
+    def derivatives(self, y, u_delayed: float, p_s: float, x: float, v: float) -> list[float]:
+        """Time derivative of ``y = [spool..., p_a, p_b]`` (no checks, no side effects).
+
+        ``u_delayed`` is the command after the valve's total :attr:`delay`. The same physics as
+        :meth:`step`, without the hard pressure limits.
+        """
+        ns = self.n_spool
+        a, b = self._a, self._b
+        ds = [sum(a[i, j] * y[j] for j in range(ns)) + b[i] * u_delayed for i in range(ns)]
+        p_a, p_b = y[ns], y[ns + 1]
+        qa, qb = self._port_flows(y[self._ix], p_s, p_a, p_b)
+        g = self._g
+        ra = -g * (p_a - self._prel) if p_a > self._prel else (
+            g * (self._pac - p_a) if p_a < self._pac else 0.0)
+        rb = -g * (p_b - self._prel) if p_b > self._prel else (
+            g * (self._pac - p_b) if p_b < self._pac else 0.0)
+        va = max(self._va0 + self.area_a * x, self._vmin)
+        vb = max(self._vb0 - self.area_b * x, self._vmin)
+        leak = self._cl * (p_b - p_a)
+        dpa = self._beta(p_a) / va * (qa + ra + leak - self.area_a * v)
+        dpb = self._beta(p_b) / vb * (qb + rb - leak + self.area_b * v)
+        return [*ds, dpa, dpb]
+
+    def _port_flows(self, x_v: float, p_s: float, p_a: float, p_b: float):
+        return self.orifice.flows(opening(x_v, self._db), p_s, p_a, p_b)
+
+    def outputs_from_state(self, y, p_s: float) -> tuple[float, float, float]:
+        """``(force, q_s, x_v)`` for a continuous state ``y`` at supply pressure ``p_s``."""
+        ns = self.n_spool
+        p_a, p_b = y[ns], y[ns + 1]
+        x_v = min(max(y[self._ix], -100.0), 100.0)
+        o = opening(x_v, self._db)
+        return (p_a * self.area_a - p_b * self.area_b,
+                self.orifice.supply_flow(o, p_s, p_a, p_b), x_v)

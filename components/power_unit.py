@@ -1,0 +1,199 @@
+"""Hydraulic power unit: pressure-compensated variable pump feeding a control volume.
+
+Equations and the parameter reading: :class:`components.parameters.hydraulics.PowerUnitParams`
+(section 2.4, eqs. 2.46-2.50, Table 3.5).
+
+Fixed-step integration (:meth:`PowerUnit.step`)
+-----------------------------------------------
+Each exchange step ``H`` is split into ``n = ceil(H / h_max)`` sub-steps (default 0.25 ms). Per
+sub-step the compensator output ``U`` is evaluated at the start and held; the linear swash-plate
+dynamics advance with their exact zero-order-hold discretisation; the supply pressure takes a
+linearly implicit Euler step with the leakage and relief slopes (L-stable for the stiff relief
+valve, exact in the steady state); the integrator of the compensator advances by ``K_I e h``
+with conditional-integration anti-windup (it holds while the command is saturated in the
+direction of the error, and stays in [0, 1]). The pressure loop
+crosses over at about 20 rad/s and the swash plate sits at 63 rad/s, both far below the
+sub-step rate, so the explicit coupling between sub-steps costs no stability.
+The load flow drawn by the drives is an input held over the step.
+
+The continuous right-hand side :meth:`PowerUnit.derivatives` is the same model for the monolithic
+reference simulation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import InputRangeError
+from .fluid import BulkModulus
+from .parameters.hydraulics import PowerUnitParams
+from .valve import discretise
+
+DEFAULT_H_MAX = 0.25e-3
+"""Default longest internal sub-step of the power unit (s)."""
+
+
+def loop_margins(params: PowerUnitParams, p_op: float | None = None) -> tuple[float, float, float]:
+    """Crossover (rad/s), phase margin (deg) and gain margin (dB) of the linearised pressure loop.
+
+    Linearised at ``p_op`` (default ``p_cmd``) with the swash plate unsaturated:
+    ``L(s) = (K_P + K_I/s) w^2/(s^2 + 2 zeta w s + w^2) (beta Q_max/V_C) / (s + beta C_LE/V_C)``.
+    """
+    p_op = params.p_cmd if p_op is None else p_op
+    beta = BulkModulus(params.fluid)(p_op)
+    g0 = beta * params.q_max / params.v_control
+    a = beta * params.c_leak / params.v_control
+    wp = 2.0 * math.pi * params.f_swash
+    w = np.logspace(-2, 5, 400001)
+    s = 1j * w
+    loop = ((params.k_p + params.k_i / s) * wp**2 / (s**2 + 2 * params.zeta_swash * wp * s + wp**2)
+            * g0 / (s + a))
+    mag = np.abs(loop)
+    phase = np.unwrap(np.angle(loop))
+    i = int(np.argmin(np.abs(np.log(mag))))
+    pm = 180.0 + math.degrees(phase[i])
+    cross = np.flatnonzero(np.diff(np.sign(phase + math.pi)))
+    gm = -20.0 * math.log10(mag[cross[0]]) if cross.size else math.inf
+    return float(w[i]), pm, gm
+
+
+class PowerUnit:
+    """The power unit with its state, a checked fixed-step ``step`` and a continuous RHS.
+
+    State: supply pressure ``p_s`` (Pa), swash angle ``alpha`` (-) and its rate, compensator
+    integrator ``z`` (-). Outputs after each step: ``p_s``, ``q_pump`` (m^3/s, mean over the
+    step), ``swash`` (clipped to [0, 1]).
+    """
+
+    def __init__(self, params: PowerUnitParams | None = None, *, h_max: float = DEFAULT_H_MAX):
+        params = PowerUnitParams() if params is None else params
+        if not isinstance(params, PowerUnitParams):
+            raise TypeError(f"params must be PowerUnitParams, got {params!r}")
+        if not (math.isfinite(h_max) and h_max > 0.0):
+            raise InputRangeError(f"power unit: h_max must be > 0, got {h_max!r}")
+        self.params = params
+        self.h_max = float(h_max)
+        self.q_max = params.q_max
+        self._beta = BulkModulus(params.fluid)
+        w = 2.0 * math.pi * params.f_swash
+        self._a = np.array([[0.0, 1.0], [-w * w, -2.0 * params.zeta_swash * w]])
+        self._b = np.array([0.0, w * w])
+        self._disc: dict[float, tuple[float, ...]] = {}
+        self.p_s = 0.0
+        self.alpha = 0.0
+        self.alpha_dot = 0.0
+        self.z = 0.0
+        self.q_pump = 0.0
+        self.swash = 0.0
+
+    def initialize(self, *, p_s: float | None = None, q_load: float = 0.0) -> None:
+        """Start in equilibrium at ``p_s`` (default ``p_cmd``), delivering ``q_load`` + leakage."""
+        p = self.params
+        p_s = p.p_cmd if p_s is None else float(p_s)
+        q_load = float(q_load)
+        if not (math.isfinite(p_s) and math.isfinite(q_load)) or p_s < 0.0:
+            raise InputRangeError(f"power unit: bad initial p_s={p_s!r} or q_load={q_load!r}")
+        alpha = (q_load + p.c_leak * p_s) / self.q_max
+        if not 0.0 <= alpha <= 1.0:
+            raise InputRangeError(
+                f"power unit: load flow q_load = {q_load:.6g} m^3/s plus leakage cannot be "
+                f"delivered at p_s = {p_s:.6g} Pa (pump maximum {self.q_max:.6g} m^3/s)"
+            )
+        self.p_s = p_s
+        self.alpha = alpha
+        self.alpha_dot = 0.0
+        self.z = min(max(alpha - p.k_p * (p.p_cmd - p_s), 0.0), 1.0)
+        self.q_pump = self.q_max * alpha
+        self.swash = alpha
+
+    def get_state(self) -> tuple[float, ...]:
+        """Complete state as plain data (for FMU get/set state)."""
+        return (self.p_s, self.alpha, self.alpha_dot, self.z, self.q_pump, self.swash)
+
+    def set_state(self, state) -> None:
+        """Restore a state returned by :meth:`get_state`."""
+        self.p_s, self.alpha, self.alpha_dot, self.z, self.q_pump, self.swash = state
+
+    def step(self, q_load: float, h: float) -> None:
+        """Advance one exchange step ``h`` (s) with the total load flow ``q_load`` (m^3/s) held.
+
+        Raises :class:`InputRangeError` for non-finite inputs or ``h <= 0`` (state unchanged).
+        """
+        try:
+            q_load = float(q_load)
+            h = float(h)
+        except (TypeError, ValueError):
+            raise InputRangeError(
+                f"power unit: q_load and h must be numbers, got {q_load!r}, {h!r}") from None
+        if not math.isfinite(q_load):
+            raise InputRangeError(f"power unit: load flow q_load must be finite, got {q_load!r}")
+        if not (math.isfinite(h) and h > 0.0):
+            raise InputRangeError(f"power unit: step size h must be > 0, got {h!r}")
+        self._step(q_load, h)
+
+    def _step(self, q_load: float, h: float) -> None:
+        n = max(1, math.ceil(h / self.h_max - 1e-9))
+        hs = h / n
+        key = round(hs, 15)
+        d = self._disc.get(key)
+        if d is None:
+            ad, bd = discretise(self._a, self._b, hs)
+            d = (*ad.ravel().tolist(), *bd.tolist())
+            self._disc[key] = d
+        a00, a01, a10, a11, b0, b1 = d
+        p = self.params
+        kp, ki, pcmd = p.k_p, p.k_i, p.p_cmd
+        cl, g, prel, pmax = p.c_leak, p.relief_conductance, p.p_relief, p.p_ceiling
+        qmax, vc, beta = self.q_max, p.v_control, self._beta
+        ps, al, ad_, z = self.p_s, self.alpha, self.alpha_dot, self.z
+        vol_pump = 0.0
+        for _ in range(n):
+            e = pcmd - ps
+            u = kp * e + z
+            windup = (u >= 1.0 and e > 0.0) or (u <= 0.0 and e < 0.0)
+            u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+            al_old = al
+            al, ad_ = a00 * al + a01 * ad_ + b0 * u, a10 * al + a11 * ad_ + b1 * u
+            am = 0.5 * (al_old + al)
+            am = 0.0 if am < 0.0 else (1.0 if am > 1.0 else am)
+            q_p = qmax * am
+            rel, grel = (-g * (ps - prel), -g) if ps > prel else (0.0, 0.0)
+            c = hs * beta(ps) / vc
+            dps = c * (q_p - q_load - cl * ps + rel) / (1.0 + c * (cl - grel))
+            ps += dps
+            if ps < 0.0:
+                ps = 0.0
+            elif ps > pmax:
+                ps = pmax
+            if not windup:
+                z += ki * e * hs
+                z = 0.0 if z < 0.0 else (1.0 if z > 1.0 else z)
+            vol_pump += q_p * hs
+        self.p_s, self.alpha, self.alpha_dot, self.z = ps, al, ad_, z
+        self.q_pump = vol_pump / h
+        self.swash = 0.0 if al < 0.0 else (1.0 if al > 1.0 else al)
+
+    # ------------------------------------------------------------------ continuous form
+    n_states = 4
+
+    def state_vector(self) -> np.ndarray:
+        """Continuous state ``[p_s, alpha, alpha_dot, z]``."""
+        return np.array([self.p_s, self.alpha, self.alpha_dot, self.z])
+
+    def derivatives(self, y, q_load: float) -> list[float]:
+        """Time derivative of ``y = [p_s, alpha, alpha_dot, z]`` (no checks, no side effects)."""
+        p = self.params
+        ps, al, ad_, z = y
+        e = p.p_cmd - ps
+        u_raw = p.k_p * e + z
+        u = min(max(u_raw, 0.0), 1.0)
+        w = 2.0 * math.pi * p.f_swash
+        q_p = self.q_max * min(max(al, 0.0), 1.0)
+        rel = -p.relief_conductance * (ps - p.p_relief) if ps > p.p_relief else 0.0
+        dps = self._beta(ps) / p.v_control * (q_p - q_load - p.c_leak * ps + rel)
+        dz = p.k_i * e
+        if ((u_raw >= 1.0 or z >= 1.0) and e > 0.0) or ((u_raw <= 0.0 or z <= 0.0) and e < 0.0):
+            dz = 0.0
+        return [dps, ad_, w * w * (u - al) - 2.0 * p.zeta_swash * w * ad_, dz]
