@@ -1,0 +1,314 @@
+"""Equations of motion in cylinder space and their fixed-step integration.
+
+State: strokes ``x`` (m) and stroke velocities ``v`` (m/s) of boom, dipper, extender, bucket.
+Dynamics (eq. 2.35 with friction of eq. 7.39 and end stops)::
+
+    xdot = v
+    M(x) vdot = f_cyl + J_t(x)^T f_tool - h(x, v) - G(x) - F_f(v) + F_es(x, v)
+
+Integration scheme
+------------------
+:meth:`Arm.step` advances one communication step ``h`` (inputs held) with ``n = ceil(h /
+max_substep)`` sub-steps (one per 1 ms by default) of the two-stage, second-order Rosenbrock
+W-method ROS2 (Verwer, Spee, Blom, Hundsdorfer 1999)::
+
+    (I - g h J) k1 = F(y_n)
+    (I - g h J) k2 = F(y_n + h k1) - 2 k1,      g = 1 + 1/sqrt(2)
+    y_{n+1} = y_n + h (3 k1 + k2) / 2
+
+ROS2 is second order for *any* matrix ``J``, and L-stable when ``J`` is the exact Jacobian. Here
+``J`` holds only the stiff, diagonal cylinder-space parts: the friction slope (up to
+``(F_c + F_s)/c2 = 1.8e7 N s/m`` on the boom) and the end-stop stiffness and damping
+(``1e8 N/m``). Eliminating the position stage, each stage solves one 4x4 SPD system
+``(M + g h B + g^2 h^2 K) kv = ...`` (Cholesky, factored once per sub-step); the stage-2 force
+needs one more solve with ``M(x2)``. The cost is therefore fixed: two evaluations of ``M, h, G``
+and three 4x4 Cholesky solves per sub-step, all in plain floats (no numpy in the hot loop).
+
+Why not explicit RK4: with ``c2 = 2 mm/s`` the friction time constant of the extender is
+``362 kg / 3.7e6 N s/m = 0.1 ms`` and the end-stop period 0.4 ms, which would need 10-20
+explicit sub-steps per millisecond. The accuracy target (halving the internal step changes the
+positions by < 1 um over a dipper trajectory) is checked in ``tests/test_mechanics_integration.py``.
+
+A last guard keeps every stroke inside ``ArmParams.valid_range`` (clamping position and
+velocity); with the stops of :class:`EndStopParams` it only acts for forces of order
+``k * margin = 1e6 N``, beyond any hydraulic force of the rig.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from ..errors import InputRangeError
+from ..parameters.mechanics import CYLINDERS, ArmParams
+from .dynamics import DynamicModel, dynamic_model, potential_energy, terms
+from .endstops import end_stop_kernel
+from .friction import friction_constants, friction_kernel
+from .kinematics import check_strokes, joint_maps, tool_kernel
+
+_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
+
+
+class ArmModel:
+    """Everything the kernels need, precomputed from :class:`ArmParams` (use :func:`arm_model`)."""
+
+    def __init__(self, params: ArmParams):
+        self.params = params
+        self.dm: DynamicModel = dynamic_model(params)
+        self.fric = tuple(friction_constants(f) for f in params.friction)
+        es = params.end_stops
+        self.stops = tuple((es.lower, hi, es.k, es.c) for hi in params.stop_upper)
+        self.valid = params.valid_range
+        self.max_substep = params.integration.max_substep
+
+
+@lru_cache(maxsize=16)
+def arm_model(params: ArmParams) -> ArmModel:
+    """Cached :class:`ArmModel` of a parameter set."""
+    return ArmModel(params)
+
+
+def _as_model(model) -> ArmModel:
+    if isinstance(model, ArmModel):
+        return model
+    if model is None:
+        return arm_model(ArmParams())
+    if isinstance(model, ArmParams):
+        return arm_model(model)
+    raise TypeError(f"expected ArmParams or ArmModel, got {type(model).__name__}")
+
+
+def _forces(am: ArmModel, x, v, f, ft):
+    """Mass matrix, net generalised force and the stiff diagonal parts (unchecked kernel)."""
+    x0, x1, x2, x3 = x
+    v0, v1, v2, v3 = v
+    M, hv, G, jt = terms(am.dm, x0, x1, x2, x3, v0, v1, v2, v3)
+    fx, fy = ft
+    r = [0.0] * 4
+    bd = [0.0] * 4
+    kd = [0.0] * 4
+    fric = am.fric
+    stops = am.stops
+    for i in range(4):
+        xi, vi = x[i], v[i]
+        ff, slope = friction_kernel(fric[i], vi)
+        lo, hi, k, c = stops[i]
+        fes, ke, ce = end_stop_kernel(xi, vi, lo, hi, k, c)
+        jx, jy = jt[i]
+        r[i] = f[i] + jx * fx + jy * fy - hv[i] - G[i] - ff + fes
+        bd[i] = slope + ce
+        kd[i] = ke
+    return M, r, bd, kd
+
+
+def _chol(A):
+    """Cholesky factor (lower, nested lists) of a 4x4 SPD matrix."""
+    a00 = math.sqrt(A[0][0])
+    l10 = A[1][0] / a00
+    l20 = A[2][0] / a00
+    l30 = A[3][0] / a00
+    a11 = math.sqrt(A[1][1] - l10 * l10)
+    l21 = (A[2][1] - l20 * l10) / a11
+    l31 = (A[3][1] - l30 * l10) / a11
+    a22 = math.sqrt(A[2][2] - l20 * l20 - l21 * l21)
+    l32 = (A[3][2] - l30 * l20 - l31 * l21) / a22
+    a33 = math.sqrt(A[3][3] - l30 * l30 - l31 * l31 - l32 * l32)
+    return (a00, l10, l20, l30, a11, l21, l31, a22, l32, a33)
+
+
+def _chol_solve(L, b):
+    a00, l10, l20, l30, a11, l21, l31, a22, l32, a33 = L
+    y0 = b[0] / a00
+    y1 = (b[1] - l10 * y0) / a11
+    y2 = (b[2] - l20 * y0 - l21 * y1) / a22
+    y3 = (b[3] - l30 * y0 - l31 * y1 - l32 * y2) / a33
+    z3 = y3 / a33
+    z2 = (y2 - l32 * z3) / a22
+    z1 = (y1 - l21 * z2 - l31 * z3) / a11
+    z0 = (y0 - l10 * z1 - l20 * z2 - l30 * z3) / a00
+    return (z0, z1, z2, z3)
+
+
+def accel_kernel(am: ArmModel, x, v, f, ft):
+    """Stroke accelerations (m/s^2) at state ``(x, v)`` under held forces; unchecked."""
+    M, r, _, _ = _forces(am, x, v, f, ft)
+    return _chol_solve(_chol(M), r)
+
+
+def ros2_step(am: ArmModel, x, v, f, ft, h):
+    """One ROS2 sub-step of length ``h`` (s); returns new ``(x, v)`` tuples. Unchecked kernel."""
+    gh = _GAMMA * h
+    M, r, bd, kd = _forces(am, x, v, f, ft)
+    W = [row[:] for row in M]
+    for i in range(4):
+        W[i][i] += gh * bd[i] + gh * gh * kd[i]
+    L = _chol(W)
+    kv1 = _chol_solve(L, [r[i] - gh * kd[i] * v[i] for i in range(4)])
+    kx1 = [v[i] + gh * kv1[i] for i in range(4)]
+    x2 = [x[i] + h * kx1[i] for i in range(4)]
+    v2 = [v[i] + h * kv1[i] for i in range(4)]
+    M2, r2, _, _ = _forces(am, x2, v2, f, ft)
+    a2 = _chol_solve(_chol(M2), r2)
+    d = [a2[i] - 2.0 * kv1[i] for i in range(4)]
+    rx2 = [v2[i] - 2.0 * kx1[i] for i in range(4)]
+    rhs = [M[i][0] * d[0] + M[i][1] * d[1] + M[i][2] * d[2] + M[i][3] * d[3]
+           - gh * kd[i] * rx2[i] for i in range(4)]
+    kv2 = _chol_solve(L, rhs)
+    xn = tuple(x[i] + h * (1.5 * kx1[i] + 0.5 * (rx2[i] + gh * kv2[i])) for i in range(4))
+    vn = tuple(v[i] + h * (1.5 * kv1[i] + 0.5 * kv2[i]) for i in range(4))
+    return xn, vn
+
+
+def _check_vec(vals, n, what, unit):
+    try:
+        out = tuple(float(a) for a in vals)
+    except (TypeError, ValueError) as exc:
+        raise InputRangeError(f"{what}: expected {n} numbers ({unit}), got {vals!r}") from exc
+    if len(out) != n:
+        raise InputRangeError(f"{what}: expected {n} numbers ({unit}), got {len(out)}")
+    for i, a in enumerate(out):
+        if not math.isfinite(a):
+            name = CYLINDERS[i] if n == 4 else ("x", "y")[i]
+            raise InputRangeError(f"{what} of {name} = {a!r} {unit} is not finite")
+    return out
+
+
+def arm_rhs(x, v, f_cyl, f_tool=(0.0, 0.0), model=None):
+    """Right-hand side ``(xdot, vdot)`` of the arm, for a monolithic ODE integrator.
+
+    The same physics as :meth:`Arm.step`: eq. 2.35 with friction (eq. 7.39) and end stops.
+
+    Parameters
+    ----------
+    x, v : sequence of 4 floats
+        Strokes (m) and stroke velocities (m/s).
+    f_cyl : sequence of 4 floats
+        Cylinder forces on the mechanism (N, positive extending).
+    f_tool : (float, float)
+        External force on the tool point in the base frame (N).
+    model : ArmParams or ArmModel, optional
+        Parameters, or their precomputed :class:`ArmModel` (faster).
+
+    Returns
+    -------
+    xdot, vdot : ndarray (4,)
+        m/s and m/s^2. Unchecked (fast); strokes a little outside the valid range give finite
+        values (the maps are clipped), never NaN.
+    """
+    am = _as_model(model)
+    xs = tuple(float(a) for a in x)
+    vs = tuple(float(a) for a in v)
+    a = accel_kernel(am, xs, vs, tuple(float(a) for a in f_cyl),
+                     (float(f_tool[0]), float(f_tool[1])))
+    return np.array(vs), np.array(a)
+
+
+class Arm:
+    """The arm's state in cylinder space with a fixed-cost step.
+
+    Parameters
+    ----------
+    params : ArmParams, optional
+        Defaults to the thesis values.
+    x0 : sequence of 4 floats, optional
+        Initial strokes (m); default :attr:`DEFAULT_X0`. Checked against the valid range.
+    v0 : sequence of 4 floats, optional
+        Initial stroke velocities (m/s); default zero.
+    """
+
+    #: default posture: boom 0.3 m, dipper 0.5 m (start of the Chapter 5 dipper trajectories),
+    #: extender retracted, bucket 0.3 m
+    DEFAULT_X0 = (0.3, 0.5, 0.0, 0.3)
+
+    def __init__(self, params: ArmParams | None = None, x0=None, v0=None):
+        self.params = params or ArmParams()
+        self._am = arm_model(self.params)
+        self._x = check_strokes(self.DEFAULT_X0 if x0 is None else x0, self.params,
+                                "initial stroke")
+        self._v = (0.0,) * 4 if v0 is None else _check_vec(v0, 4, "initial velocity", "m/s")
+
+    # ------------------------------------------------------------------ state
+    @property
+    def x(self) -> np.ndarray:
+        """Strokes (m), boom, dipper, extender, bucket."""
+        return np.array(self._x)
+
+    @property
+    def v(self) -> np.ndarray:
+        """Stroke velocities (m/s)."""
+        return np.array(self._v)
+
+    def get_state(self) -> tuple[float, ...]:
+        """``(x0..x3, v0..v3)`` as plain floats (for FMU state get/set and rollback)."""
+        return self._x + self._v
+
+    def set_state(self, state) -> None:
+        """Restore a state from :meth:`get_state` (8 numbers); checked."""
+        s = _check_vec(state, 8, "arm state", "m or m/s") if len(state) == 8 else None
+        if s is None:
+            raise InputRangeError(f"arm state: expected 8 numbers, got {len(state)}")
+        self._x = check_strokes(s[:4], self.params, "stroke")
+        self._v = s[4:]
+
+    # ------------------------------------------------------------------ outputs
+    def joint_coordinates(self) -> np.ndarray:
+        """``q = (theta1 rad, theta2 rad, d3 m, theta4 rad)`` (eq. A.28)."""
+        r = joint_maps(self._am.dm.km, *self._x)
+        return np.array([r[0], r[3], r[6], r[7]])
+
+    @property
+    def q(self) -> np.ndarray:
+        """Joint coordinates, see :meth:`joint_coordinates`."""
+        return self.joint_coordinates()
+
+    def tool(self) -> tuple[float, float, float, float]:
+        """Tool point (O4) ``(x, y, vx, vy)`` in the base frame (m, m/s)."""
+        return tool_kernel(self._am.dm.km, *self._x, *self._v)
+
+    def energy(self) -> tuple[float, float]:
+        """``(kinetic, potential)`` energy (J); potential zero at the height of O0."""
+        M, _, _, _ = terms(self._am.dm, *self._x, *self._v)
+        v = self._v
+        kin = 0.5 * sum(v[i] * M[i][j] * v[j] for i in range(4) for j in range(4))
+        return kin, potential_energy(self._am.dm, *self._x)
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, f_cyl, f_tool=(0.0, 0.0), h: float = 1e-3) -> None:
+        """Advance by ``h`` (s) with cylinder forces ``f_cyl`` (N) and tool force held constant.
+
+        Raises
+        ------
+        InputRangeError
+            Non-finite forces, or ``h`` not a positive finite number.
+        """
+        f = _check_vec(f_cyl, 4, "cylinder force", "N")
+        ft = _check_vec(f_tool, 2, "tool force", "N")
+        if not (isinstance(h, (int, float)) and math.isfinite(h) and 0.0 < h <= 1.0):
+            raise InputRangeError(f"arm step size h = {h!r} s must be in (0, 1] s")
+        self.step_unchecked(f, ft, float(h))
+
+    def step_unchecked(self, f, ft, h: float) -> None:
+        """:meth:`step` without argument checks (``f``: 4 floats, ``ft``: 2 floats)."""
+        am = self._am
+        n = max(1, math.ceil(h / am.max_substep - 1e-9))
+        hs = h / n
+        x, v = self._x, self._v
+        for _ in range(n):
+            x, v = ros2_step(am, x, v, f, ft, hs)
+        if not all(math.isfinite(a) for a in x + v):
+            raise FloatingPointError(f"arm step produced a non-finite state {x + v} from "
+                                     f"{self._x + self._v} with forces {f}, {ft}")
+        valid = am.valid
+        if any(not (valid[i][0] <= x[i] <= valid[i][1]) for i in range(4)):
+            x = list(x)
+            v = list(v)
+            for i in range(4):
+                lo, hi = valid[i]
+                if x[i] < lo:
+                    x[i], v[i] = lo, max(v[i], 0.0)
+                elif x[i] > hi:
+                    x[i], v[i] = hi, min(v[i], 0.0)
+            x, v = tuple(x), tuple(v)
+        self._x, self._v = x, v
