@@ -21,6 +21,7 @@ Example
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -174,6 +175,8 @@ class Trajectory:
         self._t0 = np.array([s.t0 for s in stages])
         self._coef = np.array([s.coefficients() for s in stages])  # (n_stages, 6)
         self._t_len = np.array([s.t1 - s.t0 for s in stages])
+        self._t0_list = [s.t0 for s in stages]
+        self._coef_list = [s.coefficients() for s in stages]
 
     def stage_table(self) -> list[dict[str, float]]:
         """The stage table as a list of plain dicts (t0, t1, x0, v0, a0, x1, v1, a1)."""
@@ -199,6 +202,8 @@ class Trajectory:
         InputRangeError
             If ``t`` is not finite.
         """
+        if isinstance(t, (float, int)) and not isinstance(t, bool):
+            return self._evaluate_scalar(float(t))
         scalar = np.ndim(t) == 0
         tt = np.asarray(t, dtype=float)
         if not np.all(np.isfinite(tt)):
@@ -217,6 +222,23 @@ class Trajectory:
             v, a, j = (np.where(outside, 0.0, arr) for arr in (v, a, j))
         if scalar:
             return float(x), float(v), float(a), float(j)
+        return x, v, a, j
+
+    def _evaluate_scalar(self, t: float) -> tuple[float, float, float, float]:
+        """Pure-Python path of :meth:`evaluate` for one time (called once per 1 ms step)."""
+        if not math.isfinite(t):
+            raise InputRangeError(f"Trajectory.evaluate: t = {t!r} s must be finite")
+        if t < self.t_start:
+            return self.stages[0].x0, 0.0, 0.0, 0.0
+        if t >= self.duration:
+            return self.stages[-1].x1, 0.0, 0.0, 0.0
+        i = bisect.bisect_right(self._t0_list, t) - 1
+        c0, c1, c2, c3, c4, c5 = self._coef_list[i]
+        tau = t - self._t0_list[i]
+        x = c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5))))
+        v = c1 + tau * (2 * c2 + tau * (3 * c3 + tau * (4 * c4 + tau * 5 * c5)))
+        a = 2 * c2 + tau * (6 * c3 + tau * (12 * c4 + tau * 20 * c5))
+        j = 6 * c3 + tau * (24 * c4 + tau * 60 * c5)
         return x, v, a, j
 
 
