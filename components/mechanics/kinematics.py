@@ -24,9 +24,11 @@ coordinates are ``q = (theta1, theta2, d3, theta4)`` (rad, rad, m, rad), anti-cl
   chain is the model (a deliberate departure from the MODEL-NOTES default, which was "use the
   polynomial if they disagree"); the tests check chain vs. printed polynomial near full
   retraction (< 0.06 rad for d4 < 1.30 m) and the chain's theta4 range against Figure A.16.
-  For speed, the hot loop evaluates a degree-14 polynomial fitted to the chain on Chebyshev
-  nodes over the valid range (max error < 1e-9 rad, checked in the tests); value, first and
-  second derivative come from the same polynomial, so the dynamics stay exactly conservative.
+  The hot loop evaluates the same chain with its first and second derivatives propagated
+  analytically through every acos/sqrt/cos (:func:`_bucket_jet`), so value and derivatives are
+  exactly consistent and the dynamics stay conservative. (A polynomial fit was tried and
+  dropped: the chain's branch point at ``|EF| = |EH| + |FH| = 2.117 m``, 5 cm beyond the valid
+  range, limits a degree-14 fit to 6e-5 rad.)
 
 Derivatives ``dq/dx`` are eq. A.30 (with its lost minus signs restored); the torque multipliers
 of eq. A.41 are ``M_ii = d d_i / d q_i = 1 / (dq_i/dx_i)`` by virtual work (MODEL-NOTES), which
@@ -47,8 +49,6 @@ import numpy as np
 
 from ..errors import InputRangeError
 from ..parameters.mechanics import CYLINDERS, ArmParams
-
-_DEG = 14  # degree of the bucket-angle fit
 
 
 def dh_matrix(alpha: float, a: float, d: float, theta: float) -> np.ndarray:
@@ -123,15 +123,18 @@ class KinematicModel:
         self.a1 = g.O0O1
         self.a4 = -g.O3O4
         self.valid = params.valid_range
-        lo, hi = self.valid[3]
-        self.b_mid = g.EF_min + 0.5 * (lo + hi)
-        self.b_half = 0.5 * (hi - lo)
-        nodes = np.cos(np.pi * (np.arange(200) + 0.5) / 200)
-        d = self.b_mid + self.b_half * nodes
-        cheb = np.polynomial.chebyshev.Chebyshev.fit(nodes, bucket_angle_trig(d, params), _DEG,
-                                                     domain=[-1, 1])
-        self.b_coef = tuple(float(c) for c in cheb.convert(kind=np.polynomial.Polynomial).coef)
-        self.b_coef_rev = tuple(reversed(self.b_coef))
+        # bucket chain constants (eq. A.24)
+        self.h2_k = (g.EH ** 2 + g.FH ** 2) / (2 * g.EH * g.FH)
+        self.h2_c = 1.0 / (2 * g.EH * g.FH)
+        self.h3_off = math.pi - g.phiH1
+        self.fo_k = g.FH ** 2 + g.HO3 ** 2
+        self.fo_c = 2 * g.FH * g.HO3
+        self.p31_k = g.HO3 ** 2 - g.FH ** 2
+        self.p31_c = 2 * g.HO3
+        self.p32_k = g.IO3 ** 2 - g.FI ** 2
+        self.p32_c = 2 * g.IO3
+        phi33 = math.acos((g.IO3 ** 2 + g.O3O4 ** 2 - g.IO4 ** 2) / (2 * g.IO3 * g.O3O4))
+        self.th4_off = g.theta4_offset - phi33
 
 
 @lru_cache(maxsize=16)
@@ -166,14 +169,44 @@ def joint_maps(km: KinematicModel, x0: float, x1: float, x2: float, x3: float):
     a, a1, a2 = _acos_map(km.k1, km.c1, km.psi1, km.dmin[0] + x0)
     b, b1, b2 = _acos_map(km.k2, km.c2, km.psi2, km.dmin[1] + x1)
     d3 = km.dmin[2] + x2
-    t = (km.dmin[3] + x3 - km.b_mid) / km.b_half
-    p = dp = ddp = 0.0
-    for cf in km.b_coef_rev:
-        ddp = ddp * t + 2.0 * dp
-        dp = dp * t + p
-        p = p * t + cf
-    h = km.b_half
-    return a, a1, a2, b, b1, b2, d3, p, dp / h, ddp / (h * h)
+    p, dp, ddp = _bucket_jet(km, km.dmin[3] + x3)
+    return a, a1, a2, b, b1, b2, d3, p, dp, ddp
+
+
+def _acos_jet(u0, u1, u2):
+    if u0 > 0.999999:
+        u0 = 0.999999
+    elif u0 < -0.999999:
+        u0 = -0.999999
+    s = math.sqrt(1.0 - u0 * u0)
+    return math.acos(u0), -u1 / s, -u2 / s - u0 * u1 * u1 / (s * s * s)
+
+
+def _div_jet(a0, a1, a2, b0, b1, b2):
+    f = a0 / b0
+    f1 = (a1 - f * b1) / b0
+    return f, f1, (a2 - 2.0 * f1 * b1 - f * b2) / b0
+
+
+def _bucket_jet(km: KinematicModel, d: float):
+    """theta4 of the eq. A.24 chain and its first/second derivative in ``d = |EF|`` (m)."""
+    # phiH2 = acos((EH^2 + FH^2 - d^2) / (2 EH FH))
+    h2, h21, h22 = _acos_jet(km.h2_k - km.h2_c * d * d, -2.0 * km.h2_c * d, -2.0 * km.h2_c)
+    # phiH3 = pi - (phiH1 - phiH2); FO3^2 = FH^2 + HO3^2 - 2 FH HO3 cos(phiH3)
+    c, sn = math.cos(km.h3_off + h2), math.sin(km.h3_off + h2)
+    q0 = km.fo_k - km.fo_c * c
+    q1 = km.fo_c * sn * h21
+    q2 = km.fo_c * (c * h21 * h21 + sn * h22)
+    r0 = math.sqrt(q0)                         # |FO3|
+    r1 = q1 / (2.0 * r0)
+    r2 = q2 / (2.0 * r0) - q1 * q1 / (4.0 * q0 * r0)
+    # phi31 = acos((HO3^2 + FO3^2 - FH^2) / (2 HO3 FO3))
+    p31 = _acos_jet(*_div_jet(km.p31_k + q0, q1, q2, km.p31_c * r0, km.p31_c * r1,
+                              km.p31_c * r2))
+    # phi32 = acos((FO3^2 + IO3^2 - FI^2) / (2 FO3 IO3))
+    p32 = _acos_jet(*_div_jet(km.p32_k + q0, q1, q2, km.p32_c * r0, km.p32_c * r1,
+                              km.p32_c * r2))
+    return (km.th4_off - p31[0] - p32[0], -p31[1] - p32[1], -p31[2] - p32[2])
 
 
 def check_strokes(x, params: ArmParams | None = None, what: str = "stroke") -> tuple:
