@@ -124,6 +124,8 @@ class ValveCylinder:
         self.delay = params.valve.spool.delay + params.valve.command_delay
         self._a, self._b, self._c = spool_state_space(params.valve.spool)
         self.n_spool = self._a.shape[0]
+        self._a_rows = tuple(tuple(float(a) for a in row) for row in self._a)
+        self._b_vec = tuple(float(b) for b in self._b)
         self._ix = int(np.flatnonzero(self._c)[0])  # index of x_v in the spool state
         self._disc: dict[float, tuple[tuple[float, ...], tuple[float, ...]]] = {}
         # state
@@ -367,11 +369,22 @@ class ValveCylinder:
         ``u_delayed`` is the command after the valve's total :attr:`delay`. The same physics as
         :meth:`step`, without the hard pressure limits.
         """
+        return self.derivatives_and_outputs(y, u_delayed, p_s, x, v)[0]
+
+    def derivatives_and_outputs(self, y, u_delayed: float, p_s: float, x: float, v: float):
+        """``(dy, force, q_s)``: :meth:`derivatives` plus the force and the supply flow."""
         ns = self.n_spool
-        a, b = self._a, self._b
-        ds = [sum(a[i, j] * y[j] for j in range(ns)) + b[i] * u_delayed for i in range(ns)]
+        ar, bv = self._a_rows, self._b_vec
+        if ns == 3:
+            s0, s1, s2 = y[0], y[1], y[2]
+            ds = [ar[i][0] * s0 + ar[i][1] * s1 + ar[i][2] * s2 + bv[i] * u_delayed
+                  for i in range(3)]
+        else:
+            s0, s1 = y[0], y[1]
+            ds = [ar[i][0] * s0 + ar[i][1] * s1 + bv[i] * u_delayed for i in range(2)]
         p_a, p_b = y[ns], y[ns + 1]
-        qa, qb = self._port_flows(y[self._ix], p_s, p_a, p_b)
+        o = opening(y[self._ix], self._db)
+        qa, qb = self.orifice.flows(o, p_s, p_a, p_b)
         g = self._g
         ra = -g * (p_a - self._prel) if p_a > self._prel else (
             g * (self._pac - p_a) if p_a < self._pac else 0.0)
@@ -380,12 +393,9 @@ class ValveCylinder:
         va = max(self._va0 + self.area_a * x, self._vmin)
         vb = max(self._vb0 - self.area_b * x, self._vmin)
         leak = self._cl * (p_b - p_a)
-        dpa = self._beta(p_a) / va * (qa + ra + leak - self.area_a * v)
-        dpb = self._beta(p_b) / vb * (qb + rb - leak + self.area_b * v)
-        return [*ds, dpa, dpb]
-
-    def _port_flows(self, x_v: float, p_s: float, p_a: float, p_b: float):
-        return self.orifice.flows(opening(x_v, self._db), p_s, p_a, p_b)
+        ds.append(self._beta(p_a) / va * (qa + ra + leak - self.area_a * v))
+        ds.append(self._beta(p_b) / vb * (qb + rb - leak + self.area_b * v))
+        return ds, p_a * self.area_a - p_b * self.area_b, (qa if o >= 0.0 else qb)
 
     def outputs_from_state(self, y, p_s: float) -> tuple[float, float, float]:
         """``(force, q_s, x_v)`` for a continuous state ``y`` at supply pressure ``p_s``."""
