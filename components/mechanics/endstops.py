@@ -3,8 +3,11 @@
 Below the lower stop ``lo`` (penetration ``p = lo - x``) the stop pushes with
 ``max(0, k p + c dp/dt)``; above the upper stop ``hi`` it pushes back with the same law. The
 force never pulls (no sticking when the cylinder leaves the stop) and is zero off the stops.
-Stiffness, damping and positions are :class:`~components.parameters.mechanics.EndStopParams`;
-the integrator treats ``k`` and ``c`` implicitly, so the stop is stable at the 1 ms step.
+Stiffness, damping ratio and positions are
+:class:`~components.parameters.mechanics.EndStopParams`; the damping constant is
+``c = 2 zeta sqrt(k M_ii)`` with the current diagonal cylinder-space mass ``M_ii`` (set by the
+caller). The integrator treats ``k`` and ``c`` implicitly, so the stop is stable at the 1 ms
+step.
 """
 
 from __future__ import annotations

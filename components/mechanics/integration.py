@@ -59,7 +59,8 @@ class ArmModel:
         self.dm: DynamicModel = dynamic_model(params)
         self.fric = tuple(friction_constants(f) for f in params.friction)
         es = params.end_stops
-        self.stops = tuple((es.lower, hi, es.k, es.c) for hi in params.stop_upper)
+        self.stops = tuple((es.lower, hi, es.k, 2.0 * es.zeta * math.sqrt(es.k))
+                           for hi in params.stop_upper)
         self.valid = params.valid_range
         self.max_substep = params.integration.max_substep
 
@@ -80,8 +81,12 @@ def _as_model(model) -> ArmModel:
     raise TypeError(f"expected ArmParams or ArmModel, got {type(model).__name__}")
 
 
-def _forces(am: ArmModel, x, v, f, ft):
-    """Mass matrix, net generalised force and the stiff diagonal parts (unchecked kernel)."""
+def _forces(am: ArmModel, x, v, f, ft, on=(False, False, False, False)):
+    """Mass matrix, net generalised force and the stiff diagonal parts (unchecked kernel).
+
+    ``on[i]`` forces the end-stop stiffness and damping of cylinder ``i`` into the returned
+    stiff parts even when the stop is not engaged at ``x`` (used when a sub-step reaches it).
+    """
     x0, x1, x2, x3 = x
     v0, v1, v2, v3 = v
     M, hv, G, jt = terms(am.dm, x0, x1, x2, x3, v0, v1, v2, v3)
@@ -95,7 +100,11 @@ def _forces(am: ArmModel, x, v, f, ft):
         xi, vi = x[i], v[i]
         ff, slope = friction_kernel(fric[i], vi)
         lo, hi, k, c = stops[i]
+        if on[i] or not lo <= xi <= hi:
+            c *= math.sqrt(M[i][i])
         fes, ke, ce = end_stop_kernel(xi, vi, lo, hi, k, c)
+        if on[i]:
+            ke, ce = k, c
         jx, jy = jt[i]
         r[i] = f[i] + jx * fx + jy * fy - hv[i] - G[i] - ff + fes
         bd[i] = slope + ce
@@ -137,10 +146,33 @@ def accel_kernel(am: ArmModel, x, v, f, ft):
     return _chol_solve(_chol(M), r)
 
 
+def _engaged(am: ArmModel, x):
+    return tuple(not (st[0] <= xi <= st[1]) for xi, st in zip(x, am.stops, strict=True))
+
+
 def ros2_step(am: ArmModel, x, v, f, ft, h):
-    """One ROS2 sub-step of length ``h`` (s); returns new ``(x, v)`` tuples. Unchecked kernel."""
+    """One ROS2 sub-step of length ``h`` (s); returns new ``(x, v)`` tuples. Unchecked kernel.
+
+    The stiff matrix holds the end-stop stiffness of every cylinder that is on its stop at the
+    start, at the stage point or at the end of the sub-step; when the stage point or the end
+    reaches a stop that the first pass did not include, the sub-step is recomputed with it
+    (at most once). Without this the stop would enter only through the explicit stage-2 force
+    and a 1e8 N/m spring would be integrated explicitly at 1 ms.
+    """
+    on = _engaged(am, x)
+    for _ in range(2):
+        xn, vn, x2 = _ros2_pass(am, x, v, f, ft, h, on)
+        need = tuple(a or b or c for a, b, c in zip(on, _engaged(am, x2), _engaged(am, xn),
+                                                     strict=True))
+        if need == on:
+            break
+        on = need
+    return xn, vn
+
+
+def _ros2_pass(am: ArmModel, x, v, f, ft, h, on):
     gh = _GAMMA * h
-    M, r, bd, kd = _forces(am, x, v, f, ft)
+    M, r, bd, kd = _forces(am, x, v, f, ft, on)
     W = [row[:] for row in M]
     for i in range(4):
         W[i][i] += gh * bd[i] + gh * gh * kd[i]
@@ -158,7 +190,7 @@ def ros2_step(am: ArmModel, x, v, f, ft, h):
     kv2 = _chol_solve(L, rhs)
     xn = tuple(x[i] + h * (1.5 * kx1[i] + 0.5 * (rx2[i] + gh * kv2[i])) for i in range(4))
     vn = tuple(v[i] + h * (1.5 * kv1[i] + 0.5 * kv2[i]) for i in range(4))
-    return xn, vn
+    return xn, vn, x2
 
 
 def _check_vec(vals, n, what, unit):

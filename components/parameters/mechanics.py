@@ -149,21 +149,24 @@ NO_FRICTION = CylinderFriction(B=0.0, Fc=0.0, Fs=0.0)
 class EndStopParams(Checked):
     """One-sided spring-damper end stops at both ends of every stroke (chosen, not in thesis).
 
-    The stop of cylinder ``i`` acts below ``lower`` (0, fully retracted) and above ``upper[i]``:
-    ``F = max(0, k*penetration + c*penetration_rate)`` pushing back, never pulling. The upper
-    stops are the strokes of Table A.1 except the boom, whose upper stop is ``boom_upper``:
-    with the Appendix A lengths the boom linkage becomes singular (A, O0, B collinear) at
-    ``|AO0| + |BO0| - |AB|min = 0.835 m`` < 0.842 m, and its lever arm is already down to
-    the retracted-end value (0.13 m) at 0.80 m.
+    The stop of cylinder ``i`` acts below ``lower`` (0, fully retracted) and above
+    ``stop_upper[i]``: ``F = max(0, k*p + c_i*dp/dt)`` pushing back (``p`` the penetration),
+    never pulling. The upper stops are the strokes of Table A.1 except the boom, whose upper
+    stop is ``boom_upper``: with the Appendix A lengths the boom linkage becomes singular
+    (A, O0, B collinear) at ``|AO0| + |BO0| - |AB|min = 0.835 m`` < 0.842 m, and its lever arm
+    is already down to the retracted-end value (0.13 m) at 0.80 m.
 
-    ``k = 1e8 N/m`` keeps the static penetration under the largest hydraulic force
-    (boom piston at 250 bar, 3.2e5 N) at 3 mm and an impact at 0.3 m/s under 6 mm, inside the
-    ``margin`` of the valid range; ``c = 2e5 N s/m`` damps the extender (362 kg) contact at
-    about 0.5 of critical. The integrator treats both implicitly.
+    ``k = 1e8 N/m`` keeps the static penetration under the largest hydraulic force (boom
+    piston at 250 bar, 3.2e5 N) at about 3 mm, inside the 10 mm ``margin`` of the valid range.
+    The cylinder-space mass seen by a stop ranges from 362 kg (extender) to 6e5 kg (boom near
+    its upper stop), so one damping constant cannot fit all: the damping is set from the
+    current diagonal mass, ``c_i = 2 zeta sqrt(k M_ii(x))`` with ``zeta = 0.7``; a boom hitting
+    its stop at 0.15 m/s then penetrates about 3 mm and does not bounce off. The integrator
+    treats ``k`` and ``c_i`` implicitly, so the stops are stable at the 1 ms step.
     """
 
     k: float = param(1e8, "N/m", "chosen", gt=0.0)
-    c: float = param(2e5, "N s/m", "chosen", ge=0.0)
+    zeta: float = param(0.7, "-", "chosen (damping ratio on the diagonal mass)", ge=0.0)
     lower: float = param(0.0, "m", "Table A.1 (fully retracted)")
     boom_upper: float = param(0.80, "m", "chosen below the boom singularity, see docstring", gt=0.0)
     margin: float = param(0.01, "m", "chosen: valid range beyond the stops", gt=0.0)
