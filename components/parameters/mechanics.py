@@ -228,3 +228,54 @@ class ArmParams(Checked):
         """Valid stroke interval (m) per cylinder: the end stops widened by ``margin``."""
         lo = self.end_stops.lower - self.end_stops.margin
         return tuple((lo, u + self.end_stops.margin) for u in self.stop_upper)
+
+
+@dataclass(frozen=True)
+class ChainParams(Checked):
+    """Progressive load of Section 5.1: a heavy chain hanging from the tool point (chosen).
+
+    The thesis gives neither mass nor length. Chosen: a 3.5 m chain of 30 kg/m (105 kg, a
+    heavy short-link chain), its free end lying on the ground. The lifted length is the tool
+    height above ground, so the lifted weight grows from 0 to 1.03 kN as the tool rises from
+    the ground to 3.5 m above it (the span of the Chapter 5 dipper motion, dipper stroke
+    0.5 -> 0.05 m). ``ground_y`` places the ground in the base frame (O0 about 1 m above
+    ground; chosen, not in the thesis).
+    """
+
+    density: float = param(30.0, "kg/m", "chosen (Section 5.1 gives no value)", gt=0.0)
+    length: float = param(3.5, "m", "chosen", gt=0.0)
+    ground_y: float = param(-1.0, "m", "chosen: ground 1 m below O0")
+    g: float = param(9.81, "m/s^2", "standard gravity", gt=0.0)
+
+
+@dataclass(frozen=True)
+class PalletParams(Checked):
+    """Abrupt disturbance of Section 5.1: a 250 kg pallet on a leash from the tool point.
+
+    The leash is massless and tension-only: ``T = max(0, k s + c ds/dt)`` for stretch
+    ``s = (y_tool - y_pallet) - rest_length > 0``, else 0. ``k = 2e5 N/m`` (a short polyester
+    round sling of about 2 m; static stretch ``m g / k = 12 mm``; pallet-on-leash frequency
+    28 rad/s, below the 30-70 rad/s of the dipper drive, Figure 6.1), ``c = 700 N s/m``
+    (5 % of critical). The pallet moves vertically only (pendulum swing neglected), rests on
+    the ground with its leash eye ``eye_height`` above it, and lands without bounce. The rest
+    length is set so that it lifts off when the tool is ``lift_height`` = 2 m above ground:
+    ``rest_length = lift_height - eye_height - m g / k``.
+    """
+
+    mass: float = param(250.0, "kg", "Section 5.1", gt=0.0)
+    k: float = param(2e5, "N/m", "chosen", gt=0.0)
+    c: float = param(700.0, "N s/m", "chosen (5 % of critical)", ge=0.0)
+    lift_height: float = param(2.0, "m", "Section 5.1 (about 2 m above ground)", gt=0.0)
+    eye_height: float = param(0.15, "m", "chosen (pallet height)", ge=0.0)
+    ground_y: float = param(-1.0, "m", "chosen: ground 1 m below O0")
+    g: float = param(9.81, "m/s^2", "standard gravity", gt=0.0)
+    max_substep: float = param(2.5e-4, "s", "chosen (RK4, 28 rad/s leash mode)", gt=0.0)
+
+    @property
+    def rest_length(self) -> float:
+        """Unstretched leash length (m)."""
+        return self.lift_height - self.eye_height - self.mass * self.g / self.k
+
+    def _check_consistency(self) -> None:
+        if self.rest_length <= 0.0:
+            raise ParameterError(f"PalletParams: leash rest length {self.rest_length} m <= 0")

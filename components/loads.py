@@ -1,0 +1,194 @@
+"""External loads on the tool point: none, a hanging chain, a pallet on a leash (Section 5.1).
+
+Every load has ``force(tool_x, tool_y, tool_vx, tool_vy) -> (fx, fy)`` (N, base frame, on the
+tool point), ``step(h, tool_x, tool_y, tool_vx, tool_vy)`` to advance its own states over a
+communication step (a no-op for stateless loads) and ``get_state() / set_state()``. The chain is
+quasi-static and conservative (:meth:`ChainLoad.potential`); the pallet has its own dynamics
+(:class:`PalletLoad`). Choices (chain mass, leash stiffness, geometry) are documented on
+:class:`~components.parameters.mechanics.ChainParams` and
+:class:`~components.parameters.mechanics.PalletParams`.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .errors import InputRangeError
+from .parameters.mechanics import ChainParams, PalletParams
+
+
+def _check_tool(tool_x, tool_y, tool_vx, tool_vy):
+    vals = (tool_x, tool_y, tool_vx, tool_vy)
+    names = ("tool_x", "tool_y", "tool_vx", "tool_vy")
+    out = []
+    for name, v in zip(names, vals, strict=True):
+        try:
+            f = float(v)
+        except (TypeError, ValueError) as exc:
+            raise InputRangeError(f"load input {name} = {v!r} is not a number") from exc
+        if not math.isfinite(f):
+            raise InputRangeError(f"load input {name} = {f!r} is not finite")
+        out.append(f)
+    return out
+
+
+class NoLoad:
+    """No external load: zero force, no states."""
+
+    def force(self, tool_x, tool_y, tool_vx, tool_vy) -> tuple[float, float]:
+        """Tool-point force (N): always ``(0, 0)``."""
+        _check_tool(tool_x, tool_y, tool_vx, tool_vy)
+        return 0.0, 0.0
+
+    def step(self, h, tool_x, tool_y, tool_vx, tool_vy) -> None:
+        """Nothing to advance."""
+
+    def get_state(self) -> tuple:
+        return ()
+
+    def set_state(self, state) -> None:
+        if len(state) != 0:
+            raise InputRangeError(f"{type(self).__name__} has no states, got {len(state)}")
+
+
+class ChainLoad(NoLoad):
+    """A heavy chain hanging from the tool point, its lower part lying on the ground.
+
+    Lifted length ``l = clip(tool_y - ground_y, 0, length)``; force ``(0, -density g l)``. The
+    lifted part hangs vertically below the tool and its kinetic energy is neglected
+    (quasi-static), so the force is conservative with potential
+    ``U = density g l^2/2`` (plus ``density g length (h - length)`` above full lift), the
+    potential energy of the lifted links.
+    """
+
+    def __init__(self, params: ChainParams | None = None):
+        self.params = params or ChainParams()
+
+    def lifted_length(self, tool_y: float) -> float:
+        """Lifted chain length (m) for tool height ``tool_y`` (m, base frame)."""
+        p = self.params
+        return min(max(tool_y - p.ground_y, 0.0), p.length)
+
+    def force(self, tool_x, tool_y, tool_vx, tool_vy) -> tuple[float, float]:
+        """Tool-point force (N): the weight of the lifted chain, downwards."""
+        _, ty, _, _ = _check_tool(tool_x, tool_y, tool_vx, tool_vy)
+        p = self.params
+        return 0.0, -p.density * p.g * self.lifted_length(ty)
+
+    def potential(self, tool_y: float) -> float:
+        """Potential energy of the lifted chain (J), zero with the tool at or below ground."""
+        p = self.params
+        hgt = tool_y - p.ground_y
+        if hgt <= 0.0:
+            return 0.0
+        w = p.density * p.g
+        if hgt <= p.length:
+            return 0.5 * w * hgt * hgt
+        return w * p.length * (hgt - 0.5 * p.length)
+
+
+class PalletLoad(NoLoad):
+    """A pallet hanging from the tool point on a massless, tension-only leash.
+
+    States: pallet leash-eye height ``y`` (m, base frame) and vertical velocity ``v`` (m/s);
+    initially resting on the ground (``y = ground_y + eye_height``). In the air
+    ``m dv/dt = T - m g``; on the ground it stays until ``T > m g`` (so it leaves the ground
+    only once the tension exceeds its weight) and it lands without bounce (``v`` set to 0).
+    """
+
+    def __init__(self, params: PalletParams | None = None, state=None):
+        self.params = params or PalletParams()
+        p = self.params
+        self.y_rest = p.ground_y + p.eye_height
+        self._L0 = p.rest_length
+        self._y, self._v = (self.y_rest, 0.0) if state is None else self._checked(state)
+
+    # ---------------------------------------------------------------- states
+    def _checked(self, state):
+        if len(state) != 2:
+            raise InputRangeError(f"pallet state: expected (y, v), got {len(state)} numbers")
+        y, v = (float(s) for s in state)
+        if not (math.isfinite(y) and math.isfinite(v)):
+            raise InputRangeError(f"pallet state (y, v) = ({y!r}, {v!r}) is not finite")
+        if y < self.y_rest - 1e-9:
+            raise InputRangeError(f"pallet height y = {y!r} m is below the ground "
+                                  f"({self.y_rest} m)")
+        return y, v
+
+    def get_state(self) -> tuple[float, float]:
+        """``(y, v)`` of the pallet (m, m/s)."""
+        return self._y, self._v
+
+    def set_state(self, state) -> None:
+        """Restore ``(y, v)``; checked."""
+        self._y, self._v = self._checked(state)
+
+    @property
+    def lifted(self) -> bool:
+        """True when the pallet is off the ground."""
+        return self._y > self.y_rest or self._v > 0.0
+
+    # ---------------------------------------------------------------- physics
+    def tension(self, tool_y: float, tool_vy: float, y: float, v: float) -> float:
+        """Leash tension (N, >= 0) for tool and pallet heights/velocities."""
+        s = tool_y - y - self._L0
+        if s <= 0.0:
+            return 0.0
+        t = self.params.k * s + self.params.c * (tool_vy - v)
+        return t if t > 0.0 else 0.0
+
+    def rhs(self, state, tool_y: float, tool_vy: float) -> tuple[float, float]:
+        """``(dy/dt, dv/dt)`` of the pallet; on the ground it stays unless ``T > m g``."""
+        y, v = state
+        p = self.params
+        acc = self.tension(tool_y, tool_vy, y, v) / p.mass - p.g
+        if y <= self.y_rest and v <= 0.0 and acc <= 0.0:
+            return 0.0, 0.0
+        return v, acc
+
+    def force(self, tool_x, tool_y, tool_vx, tool_vy) -> tuple[float, float]:
+        """Tool-point force (N): the leash pulls the tool down with the tension."""
+        _, ty, _, tvy = _check_tool(tool_x, tool_y, tool_vx, tool_vy)
+        return 0.0, -self.tension(ty, tvy, self._y, self._v)
+
+    def energy(self, tool_y: float) -> float:
+        """Pallet kinetic + potential (height above O0) + leash elastic energy (J)."""
+        p = self.params
+        s = max(tool_y - self._y - self._L0, 0.0)
+        return 0.5 * p.mass * self._v ** 2 + p.mass * p.g * self._y + 0.5 * p.k * s * s
+
+    def step(self, h, tool_x, tool_y, tool_vx, tool_vy) -> None:
+        """Advance the pallet by ``h`` (s), the tool moving at constant velocity over the step.
+
+        Fixed RK4 sub-steps of at most ``max_substep``; landing resets the pallet onto the
+        ground at rest.
+        """
+        _, ty, _, tvy = _check_tool(tool_x, tool_y, tool_vx, tool_vy)
+        if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0.0):
+            raise InputRangeError(f"pallet step size h = {h!r} s must be positive")
+        n = max(1, math.ceil(h / self.params.max_substep - 1e-9))
+        hs = h / n
+        y, v = self._y, self._v
+        t = 0.0
+        for _ in range(n):
+            y1 = ty + tvy * t
+            y2 = ty + tvy * (t + 0.5 * hs)
+            y3 = ty + tvy * (t + hs)
+            a1, b1 = self.rhs((y, v), y1, tvy)
+            a2, b2 = self.rhs((y + 0.5 * hs * a1, v + 0.5 * hs * b1), y2, tvy)
+            a3, b3 = self.rhs((y + 0.5 * hs * a2, v + 0.5 * hs * b2), y2, tvy)
+            a4, b4 = self.rhs((y + hs * a3, v + hs * b3), y3, tvy)
+            y += hs * (a1 + 2 * a2 + 2 * a3 + a4) / 6.0
+            v += hs * (b1 + 2 * b2 + 2 * b3 + b4) / 6.0
+            if y < self.y_rest:
+                y, v = self.y_rest, 0.0
+            t += hs
+        self._y, self._v = y, v
+
+
+def make_load(kind: str, params=None):
+    """Load by name: ``"none"``, ``"chain"`` or ``"pallet"`` (the Payload FMU's parameter)."""
+    kinds = {"none": NoLoad, "chain": ChainLoad, "pallet": PalletLoad}
+    if kind not in kinds:
+        raise ValueError(f"unknown load kind {kind!r}; known: {', '.join(kinds)}")
+    return kinds[kind]() if kind == "none" else kinds[kind](params)
