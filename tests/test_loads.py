@@ -126,7 +126,7 @@ def test_pallet_energy_conserved_without_damping():
         slack |= load.force(0.0, y_tool, 0.0, 0.0)[1] == 0.0
     assert slack                              # it went slack (bounced), tension only
     ke_scale = 0.5 * p.k * 0.04 ** 2
-    assert emax_dev / ke_scale < 1e-3
+    assert emax_dev / ke_scale < 1e-5
 
 
 def test_pallet_leash_damping_dissipates():

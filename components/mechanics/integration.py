@@ -322,7 +322,11 @@ class Arm:
         self.step_unchecked(f, ft, float(h))
 
     def step_unchecked(self, f, ft, h: float) -> None:
-        """:meth:`step` without argument checks (``f``: 4 floats, ``ft``: 2 floats)."""
+        """:meth:`step` without argument checks.
+
+        ``f`` (4) and ``ft`` (2) must be plain Python floats: numpy scalars work but make the
+        step about 1.7 times slower.
+        """
         am = self._am
         n = max(1, math.ceil(h / am.max_substep - 1e-9))
         hs = h / n
