@@ -296,6 +296,11 @@ def test_outputs():
     assert q.shape == (4,) and q[2] == pytest.approx(2.2)
     tx, ty, vx, vy = arm.tool()
     assert math.isfinite(tx) and math.hypot(vx, vy) > 0.05
+    out = arm.outputs()
+    assert len(out) == 16 and all(isinstance(o, float) for o in out)
+    assert out[:8] == arm.get_state()
+    assert out[8:12] == pytest.approx(tuple(q))
+    assert out[12:] == pytest.approx((tx, ty, vx, vy))
 
 
 @pytest.mark.parametrize("bad,match", [

@@ -299,6 +299,16 @@ class Arm:
         """Tool point (O4) ``(x, y, vx, vy)`` in the base frame (m, m/s)."""
         return tool_kernel(self._am.dm.km, *self._x, *self._v)
 
+    def outputs(self) -> tuple[float, ...]:
+        """All outputs of the BackhoeMechanics FMU in one tuple (for batch transfer).
+
+        ``(x0..x3 [m], v0..v3 [m/s], theta1 [rad], theta2 [rad], d3 [m], theta4 [rad],
+        tool_x [m], tool_y [m], tool_vx [m/s], tool_vy [m/s])``.
+        """
+        km = self._am.dm.km
+        r = joint_maps(km, *self._x)
+        return self._x + self._v + (r[0], r[3], r[6], r[7]) + tool_kernel(km, *self._x, *self._v)
+
     def energy(self) -> tuple[float, float]:
         """``(kinetic, potential)`` energy (J); potential zero at the height of O0."""
         M, _, _, _ = terms(self._am.dm, *self._x, *self._v)
