@@ -23,7 +23,12 @@ from components.mechanics import (
     tool_point,
     velocity_forces_cylinder,
 )
-from components.mechanics.dynamics import dynamic_model, potential_energy
+from components.mechanics.dynamics import (
+    dynamic_model,
+    potential_energy,
+    terms,
+    terms_reference,
+)
 from components.mechanics.kinematics import (
     bucket_angle_poly_a25,
     joint_maps,
@@ -313,3 +318,13 @@ def test_dipper_gravity_force_upper_bound_figure_2_11():
 def test_stroke_jacobian_is_inverse_lever_arm():
     x = (0.2, 0.3, 0.4, 0.5)
     assert stroke_jacobian(x) * lever_arms(x) == pytest.approx(np.ones(4))
+
+
+@settings(max_examples=30, deadline=None)
+@given(strokes(), st.tuples(*(st.floats(-0.3, 0.3) for _ in range(4))))
+def test_fast_terms_equal_reference_sums(x, v):
+    dm = dynamic_model(P)
+    fast = terms(dm, *x, *v)
+    ref = terms_reference(dm, *x, *v)
+    for a, b in zip(fast[:3], ref[:3], strict=True):
+        assert np.asarray(a) == pytest.approx(np.asarray(b), rel=1e-12, abs=1e-9)

@@ -150,12 +150,8 @@ def _points(dm: DynamicModel, x0, x1, x2, x3, v0, v1, v2, v3):
     return (b1, b2, b3, b4), (t1, t2, t4, ab1, ab2, ab4), tool
 
 
-def terms(dm: DynamicModel, x0, x1, x2, x3, v0, v1, v2, v3):
-    """Cylinder-space ``M`` (4x4 nested lists), ``h`` and ``G`` (lists) and the tool Jacobian.
-
-    Unchecked kernel. Returns ``(M, h, G, jt)`` with ``jt`` the tool-point Jacobian columns
-    ``((dx/dx_j, dy/dx_j) for j in 0..3)``.
-    """
+def terms_reference(dm: DynamicModel, x0, x1, x2, x3, v0, v1, v2, v3):
+    """:func:`terms` written as the plain sums over links (slower; cross-check in the tests)."""
     bodies, (t1, t2, t4, ab1, ab2, ab4), tool = _points(dm, x0, x1, x2, x3, v0, v1, v2, v3)
     jw = ((t1, 0.0, 0.0, 0.0), (t1, t2, 0.0, 0.0), (t1, t2, 0.0, t4))
     inertia = (dm.I1, dm.I23, dm.I4)
@@ -188,6 +184,54 @@ def terms(dm: DynamicModel, x0, x1, x2, x3, v0, v1, v2, v3):
         for i in range(j):
             M[i][j] = M[j][i]
     return M, h, G, tool[0]
+
+
+def terms(dm: DynamicModel, x0, x1, x2, x3, v0, v1, v2, v3):
+    """Cylinder-space ``M`` (4x4 nested lists), ``h`` and ``G`` (lists) and the tool Jacobian.
+
+    Unchecked kernel. Returns ``(M, h, G, jt)`` with ``jt`` the tool-point Jacobian columns
+    ``((dx/dx_j, dy/dx_j) for j in 0..3)``. The sums over links of :func:`terms_reference`
+    written out with the sparsity of the Jacobians (link k moves with strokes 0..k only).
+    """
+    (b1, b2, b3, b4), (t1, t2, t4, ab1, ab2, ab4), tool = _points(dm, x0, x1, x2, x3,
+                                                                  v0, v1, v2, v3)
+    m1, ((a0x, a0y), _, _, _), e1x, e1y, _ = b1
+    m2, ((b0x, b0y), (b1x, b1y), _, _), e2x, e2y, _ = b2
+    m3, ((c0x, c0y), (c1x, c1y), (c2x, c2y), _), e3x, e3y, _ = b3
+    m4, ((d0x, d0y), (d1x, d1y), (d2x, d2y), (d3x, d3y)), e4x, e4y, _ = b4
+    I1, I23, I4 = dm.I1, dm.I23, dm.I4
+    I234 = I23 + I4
+    g = dm.g
+    M00 = (m1 * (a0x * a0x + a0y * a0y) + m2 * (b0x * b0x + b0y * b0y)
+           + m3 * (c0x * c0x + c0y * c0y) + m4 * (d0x * d0x + d0y * d0y)
+           + (I1 + I234) * t1 * t1)
+    M01 = (m2 * (b0x * b1x + b0y * b1y) + m3 * (c0x * c1x + c0y * c1y)
+           + m4 * (d0x * d1x + d0y * d1y) + I234 * t1 * t2)
+    M02 = m3 * (c0x * c2x + c0y * c2y) + m4 * (d0x * d2x + d0y * d2y)
+    M03 = m4 * (d0x * d3x + d0y * d3y) + I4 * t1 * t4
+    M11 = (m2 * (b1x * b1x + b1y * b1y) + m3 * (c1x * c1x + c1y * c1y)
+           + m4 * (d1x * d1x + d1y * d1y) + I234 * t2 * t2)
+    M12 = m3 * (c1x * c2x + c1y * c2y) + m4 * (d1x * d2x + d1y * d2y)
+    M13 = m4 * (d1x * d3x + d1y * d3y) + I4 * t2 * t4
+    M22 = m3 * (c2x * c2x + c2y * c2y) + m4 * (d2x * d2x + d2y * d2y)
+    M23 = m4 * (d2x * d3x + d2y * d3y)
+    M33 = m4 * (d3x * d3x + d3y * d3y) + I4 * t4 * t4
+    i4a = I4 * ab4
+    i234a = I23 * ab2 + i4a
+    h0 = (m1 * (a0x * e1x + a0y * e1y) + m2 * (b0x * e2x + b0y * e2y)
+          + m3 * (c0x * e3x + c0y * e3y) + m4 * (d0x * e4x + d0y * e4y)
+          + t1 * (I1 * ab1 + i234a))
+    h1 = (m2 * (b1x * e2x + b1y * e2y) + m3 * (c1x * e3x + c1y * e3y)
+          + m4 * (d1x * e4x + d1y * e4y) + t2 * i234a)
+    h2 = m3 * (c2x * e3x + c2y * e3y) + m4 * (d2x * e4x + d2y * e4y)
+    h3 = m4 * (d3x * e4x + d3y * e4y) + t4 * i4a
+    G = [g * (m1 * a0y + m2 * b0y + m3 * c0y + m4 * d0y),
+         g * (m2 * b1y + m3 * c1y + m4 * d1y),
+         g * (m3 * c2y + m4 * d2y),
+         g * m4 * d3y]
+    M = [[M00, M01, M02, M03], [M01, M11, M12, M13], [M02, M12, M22, M23],
+         [M03, M13, M23, M33]]
+    return M, [h0, h1, h2, h3], G, tool[0]
 
 
 def potential_energy(dm: DynamicModel, x0, x1, x2, x3) -> float:
