@@ -265,17 +265,14 @@ def coriolis_matrix_cylinder_kernel(dm: DynamicModel, x, v) -> np.ndarray:
     for l_ in range(4):
         for k in range(4):
             if k == l_:
-                pair = single[l_]
-                fac = 1.0
-                lin = np.array(pair[0])
-                ang = np.array(pair[1])
+                lin = np.array(single[l_][0])
+                ang = np.array(single[l_][1])
             else:
                 both = bias(eye[l_] + eye[k])
                 lin = (np.array(both[0]) - np.array(single[l_][0]) - np.array(single[k][0])) / 2
                 ang = (np.array(both[1]) - np.array(single[l_][1]) - np.array(single[k][1])) / 2
-                fac = 1.0
-            Hlin[:, l_, k, :] = fac * lin
-            Hang[:, l_, k] = fac * ang
+            Hlin[:, l_, k, :] = lin
+            Hang[:, l_, k] = ang
     bodies, (t1, t2, t4, *_), _ = _points(dm, *x, *v)
     jw = np.array([(t1, 0, 0, 0), (t1, t2, 0, 0), (t1, t2, 0, t4)], dtype=float)
     C = np.zeros((4, 4))

@@ -202,7 +202,7 @@ def _check_vec(vals, n, what, unit):
         raise InputRangeError(f"{what}: expected {n} numbers ({unit}), got {len(out)}")
     for i, a in enumerate(out):
         if not math.isfinite(a):
-            name = CYLINDERS[i] if n == 4 else ("x", "y")[i]
+            name = {4: CYLINDERS, 2: ("x", "y")}.get(n, CYLINDERS * 2)[i]
             raise InputRangeError(f"{what} of {name} = {a!r} {unit} is not finite")
     return out
 
@@ -278,9 +278,7 @@ class Arm:
 
     def set_state(self, state) -> None:
         """Restore a state from :meth:`get_state` (8 numbers); checked."""
-        s = _check_vec(state, 8, "arm state", "m or m/s") if len(state) == 8 else None
-        if s is None:
-            raise InputRangeError(f"arm state: expected 8 numbers, got {len(state)}")
+        s = _check_vec(state, 8, "arm state", "m or m/s")
         self._x = check_strokes(s[:4], self.params, "stroke")
         self._v = s[4:]
 

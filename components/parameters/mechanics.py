@@ -88,9 +88,11 @@ class MassParams(Checked):
     Centres of mass are in the DH frame of their link (eqs. A.12-A.15): CM1 in frame 1,
     CM2 along z2 of frame 2, CM3 in frame 3, CM4 in frame 4 as the polynomials of eq. A.15 in the
     bucket stroke ``xp4`` (Table C.4's constant -0.6089 is outside the search range of Table C.1
-    and is not used, MODEL-NOTES). Inertias are about the centre of mass, about the joint axes
-    (parallel to z0); they are the CAD values of Appendix A.3, not rescaled to the Appendix C
-    masses.
+    and is not used, MODEL-NOTES). Table C.1 prints the linear x-coefficient as +0.0648 where
+    eq. A.15 prints -0.065; the A.15 sign is kept: it spans 0.855 -> 0.70 m over the stroke,
+    which fills the 0.7-0.9 m axis of Figure A.9, while +0.0648 would stay within 0.79-0.86 m.
+    Inertias are about the centre of mass, about the joint axes (parallel to z0); they are the
+    CAD values of Appendix A.3, not rescaled to the Appendix C masses.
     """
 
     m1: float = param(508.0, "kg", "Table C.6", gt=0.0)
