@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from components.errors import InputRangeError
@@ -323,3 +325,18 @@ def test_init_and_set_state_range_errors():
         arm.set_state((0.3, 0.3, 0.3, -0.5, 0, 0, 0, 0))
     with pytest.raises(InputRangeError):
         arm.step((0, 0, 0, 0), h=0.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.tuples(*(st.floats(0.0, float(h)) for h in STOPS)),
+       st.tuples(*(st.floats(-1.0, 1.0) for _ in range(4))),
+       st.tuples(*(st.floats(-1e7, 1e7) for _ in range(4))))
+def test_never_nan_never_out_of_range(x0, v0, f):
+    """Any state in range, any force up to 1e7 N (30x the largest hydraulic force)."""
+    arm = Arm(P, x0=x0, v0=v0)
+    for _ in range(20):
+        arm.step(f, (1e4, -1e4))
+        s = arm.get_state()
+        assert all(math.isfinite(a) for a in s)
+        for i, (lo, hi) in enumerate(P.valid_range):
+            assert lo <= s[i] <= hi
