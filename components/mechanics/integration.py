@@ -21,8 +21,11 @@ ROS2 is second order for *any* matrix ``J``, and L-stable when ``J`` is the exac
 ``(F_c + F_s)/c2 = 1.8e7 N s/m`` on the boom) and the end-stop stiffness and damping
 (``1e8 N/m``). Eliminating the position stage, each stage solves one 4x4 SPD system
 ``(M + g h B + g^2 h^2 K) kv = ...`` (Cholesky, factored once per sub-step); the stage-2 force
-needs one more solve with ``M(x2)``. The cost is therefore fixed: two evaluations of ``M, h, G``
-and three 4x4 Cholesky solves per sub-step, all in plain floats (no numpy in the hot loop).
+needs one more solve with ``M(x2)``. The cost is therefore bounded: two evaluations of
+``M, h, G`` and three 4x4 Cholesky solves per sub-step, all in plain floats (no numpy in the hot
+loop), and twice that in a sub-step that reaches an end stop (it is recomputed with the stop's
+stiffness in the implicit matrix, see :func:`ros2_step`). About 54 us per 1 ms step
+(``benchmarks/bench_mechanics.py``).
 
 Why not explicit RK4: with ``c2 = 2 mm/s`` the friction time constant of the extender is
 ``362 kg / 3.7e6 N s/m = 0.1 ms`` and the end-stop period 0.4 ms, which would need 10-20
