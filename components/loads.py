@@ -91,17 +91,21 @@ class PalletLoad(NoLoad):
     """A pallet hanging from the tool point on a massless, tension-only leash.
 
     States: pallet leash-eye height ``y`` (m, base frame) and vertical velocity ``v`` (m/s);
-    initially resting on the ground (``y = ground_y + eye_height``). In the air
-    ``m dv/dt = T - m g``; on the ground it stays until ``T > m g`` (so it leaves the ground
-    only once the tension exceeds its weight) and it lands without bounce (``v`` set to 0).
+    initially standing on the ground at rest (``y = y_rest - m g / ground_k``, the contact
+    compressed by its weight). ``m dv/dt = T + N - m g`` with the leash tension ``T`` and the
+    ground contact force ``N = max(0, k_g p - c_g min(p/ramp, 1) v)``, ``p = y_rest - y``: the
+    pallet leaves the ground once the tension exceeds its weight and lands without bounce.
+    Both forces are continuous in the state.
     """
 
     def __init__(self, params: PalletParams | None = None, state=None):
         self.params = params or PalletParams()
         p = self.params
         self.y_rest = p.ground_y + p.eye_height
+        self.y_static = self.y_rest - p.mass * p.g / p.ground_k
+        self._cg = 2.0 * p.ground_zeta * math.sqrt(p.ground_k * p.mass)
         self._L0 = p.rest_length
-        self._y, self._v = (self.y_rest, 0.0) if state is None else self._checked(state)
+        self._y, self._v = (self.y_static, 0.0) if state is None else self._checked(state)
 
     # ---------------------------------------------------------------- states
     def _checked(self, state):
@@ -110,9 +114,9 @@ class PalletLoad(NoLoad):
         y, v = (float(s) for s in state)
         if not (math.isfinite(y) and math.isfinite(v)):
             raise InputRangeError(f"pallet state (y, v) = ({y!r}, {v!r}) is not finite")
-        if y < self.y_rest - 1e-9:
-            raise InputRangeError(f"pallet height y = {y!r} m is below the ground "
-                                  f"({self.y_rest} m)")
+        if y < self.y_rest - 0.05:
+            raise InputRangeError(f"pallet height y = {y!r} m is more than 5 cm below the "
+                                  f"ground ({self.y_rest} m)")
         return y, v
 
     def get_state(self) -> tuple[float, float]:
@@ -126,7 +130,7 @@ class PalletLoad(NoLoad):
     @property
     def lifted(self) -> bool:
         """True when the pallet is off the ground."""
-        return self._y > self.y_rest or self._v > 0.0
+        return self._y > self.y_rest
 
     # ---------------------------------------------------------------- physics
     def tension(self, tool_y: float, tool_vy: float, y: float, v: float) -> float:
@@ -137,14 +141,21 @@ class PalletLoad(NoLoad):
         t = self.params.k * s + self.params.c * (tool_vy - v)
         return t if t > 0.0 else 0.0
 
+    def ground_force(self, y: float, v: float) -> float:
+        """Ground contact force on the pallet (N, >= 0, upwards)."""
+        pen = self.y_rest - y
+        if pen <= 0.0:
+            return 0.0
+        p = self.params
+        c = self._cg if pen >= p.ground_ramp else self._cg * pen / p.ground_ramp
+        n = p.ground_k * pen - c * v
+        return n if n > 0.0 else 0.0
+
     def rhs(self, state, tool_y: float, tool_vy: float) -> tuple[float, float]:
-        """``(dy/dt, dv/dt)`` of the pallet; on the ground it stays unless ``T > m g``."""
+        """``(dy/dt, dv/dt)`` of the pallet (continuous in the state)."""
         y, v = state
         p = self.params
-        acc = self.tension(tool_y, tool_vy, y, v) / p.mass - p.g
-        if y <= self.y_rest and v <= 0.0 and acc <= 0.0:
-            return 0.0, 0.0
-        return v, acc
+        return v, (self.tension(tool_y, tool_vy, y, v) + self.ground_force(y, v)) / p.mass - p.g
 
     def force(self, tool_x, tool_y, tool_vx, tool_vy) -> tuple[float, float]:
         """Tool-point force (N): the leash pulls the tool down with the tension."""
@@ -152,16 +163,18 @@ class PalletLoad(NoLoad):
         return 0.0, -self.tension(ty, tvy, self._y, self._v)
 
     def energy(self, tool_y: float) -> float:
-        """Pallet kinetic + potential (height above O0) + leash elastic energy (J)."""
+        """Pallet kinetic + potential (height above O0) + leash and contact elastic energy (J)."""
         p = self.params
         s = max(tool_y - self._y - self._L0, 0.0)
-        return 0.5 * p.mass * self._v ** 2 + p.mass * p.g * self._y + 0.5 * p.k * s * s
+        pen = max(self.y_rest - self._y, 0.0)
+        return (0.5 * p.mass * self._v ** 2 + p.mass * p.g * self._y + 0.5 * p.k * s * s
+                + 0.5 * p.ground_k * pen * pen)
 
     def step(self, h, tool_x, tool_y, tool_vx, tool_vy) -> None:
         """Advance the pallet by ``h`` (s), the tool moving at constant velocity over the step.
 
-        Fixed RK4 sub-steps of at most ``max_substep``; landing resets the pallet onto the
-        ground at rest.
+        Fixed RK4 sub-steps of at most ``max_substep`` (the contact mode, 141 rad/s and
+        critically damped, is well inside RK4's stability region at 0.25 ms).
         """
         _, ty, _, tvy = _check_tool(tool_x, tool_y, tool_vx, tool_vy)
         if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0.0):
@@ -169,8 +182,8 @@ class PalletLoad(NoLoad):
         n = max(1, math.ceil(h / self.params.max_substep - 1e-9))
         hs = h / n
         y, v = self._y, self._v
-        t = 0.0
-        for _ in range(n):
+        for k in range(n):
+            t = k * hs
             y1 = ty + tvy * t
             y2 = ty + tvy * (t + 0.5 * hs)
             y3 = ty + tvy * (t + hs)
@@ -180,9 +193,6 @@ class PalletLoad(NoLoad):
             a4, b4 = self.rhs((y + hs * a3, v + hs * b3), y3, tvy)
             y += hs * (a1 + 2 * a2 + 2 * a3 + a4) / 6.0
             v += hs * (b1 + 2 * b2 + 2 * b3 + b4) / 6.0
-            if y < self.y_rest:
-                y, v = self.y_rest, 0.0
-            t += hs
         self._y, self._v = y, v
 
 

@@ -90,10 +90,11 @@ def test_pallet_leaves_ground_only_once_tension_exceeds_weight():
     t, ytool, tension, y, v = h.T
     p = load.params
     weight = p.mass * p.g
-    on_ground = (y <= load.y_rest) & (v <= 0.0)
+    on_ground = y <= load.y_rest                           # contact compressed
     first_air = np.argmax(~on_ground)
     assert first_air > 0 and not on_ground[-1]
-    assert np.all(tension[:first_air] <= weight + 1e-6)    # while grounded, T <= m g
+    # while grounded the tension stays at the weight (the contact only unloads)
+    assert np.all(tension[:first_air] <= weight * 1.001)
     assert tension[first_air - 1: first_air + 2].max() >= weight * 0.999
     # lift-off with the tool about 2 m above ground
     assert ytool[first_air] - G0 == pytest.approx(2.0, abs=0.02)
@@ -143,9 +144,15 @@ def test_pallet_leash_damping_dissipates():
 def test_pallet_lands_without_bounce_and_state_roundtrip():
     load = PalletLoad()
     load.set_state((load.y_rest + 0.3, 0.0))
+    landed = False
     for _ in range(1000):
         load.step(1e-3, 0.0, G0, 0.0, 0.0)                # slack leash: free fall
-    assert load.get_state() == (load.y_rest, 0.0)
+        y, v = load.get_state()
+        landed |= y <= load.y_rest
+        if landed:
+            assert y <= load.y_rest + 1e-3    # no bounce: rebound < 1 mm after a 0.3 m drop
+    y, v = load.get_state()
+    assert y == pytest.approx(load.y_static, abs=1e-6) and abs(v) < 1e-5
     s = (load.y_rest + 0.1, -0.5)
     load.set_state(s)
     assert load.get_state() == s
@@ -156,7 +163,7 @@ def test_load_input_errors():
         ChainLoad().force(0.0, math.nan, 0.0, 0.0)
     with pytest.raises(InputRangeError, match="tool_vy"):
         PalletLoad().force(0.0, 0.0, 0.0, math.inf)
-    with pytest.raises(InputRangeError, match="below the ground"):
+    with pytest.raises(InputRangeError, match="below the"):
         PalletLoad().set_state((G0 - 1.0, 0.0))
     with pytest.raises(InputRangeError):
         NoLoad().set_state((1.0,))

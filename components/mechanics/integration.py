@@ -62,7 +62,7 @@ class ArmModel:
         self.dm: DynamicModel = dynamic_model(params)
         self.fric = tuple(friction_constants(f) for f in params.friction)
         es = params.end_stops
-        self.stops = tuple((es.lower, hi, es.k, 2.0 * es.zeta * math.sqrt(es.k))
+        self.stops = tuple((es.lower, hi, es.k, 2.0 * es.zeta * math.sqrt(es.k), es.ramp)
                            for hi in params.stop_upper)
         self.valid = params.valid_range
         self.max_substep = params.integration.max_substep
@@ -102,10 +102,10 @@ def _forces(am: ArmModel, x, v, f, ft, on=(False, False, False, False)):
     for i in range(4):
         xi, vi = x[i], v[i]
         ff, slope = friction_kernel(fric[i], vi)
-        lo, hi, k, c = stops[i]
+        lo, hi, k, c, ramp = stops[i]
         if on[i] or not lo <= xi <= hi:
             c *= math.sqrt(M[i][i])
-        fes, ke, ce = end_stop_kernel(xi, vi, lo, hi, k, c)
+        fes, ke, ce = end_stop_kernel(xi, vi, lo, hi, k, c, ramp)
         if on[i]:
             ke, ce = k, c
         jx, jy = jt[i]

@@ -162,9 +162,10 @@ class EndStopParams(Checked):
     piston at 250 bar, 3.2e5 N) at about 3 mm, inside the 10 mm ``margin`` of the valid range.
     The cylinder-space mass seen by a stop ranges from 362 kg (extender) to 6e5 kg (boom near
     its upper stop), so one damping constant cannot fit all: the damping is set from the
-    current diagonal mass, ``c_i = 2 zeta sqrt(k M_ii(x))`` with ``zeta = 0.7``; a boom hitting
-    its stop at 0.15 m/s then penetrates about 3 mm and does not bounce off. The integrator
-    treats ``k`` and ``c_i`` implicitly, so the stops are stable at the 1 ms step.
+    current diagonal mass, ``c_i = 2 zeta sqrt(k M_ii(x))`` with ``zeta = 0.7``, and ramps
+    in over the first ``ramp`` = 0.5 mm of penetration so the force has no jump at contact; a
+    boom hitting its stop at 0.15 m/s then penetrates about 3 mm and does not bounce off. The
+    integrator treats ``k`` and ``c_i`` implicitly, so the stops are stable at the 1 ms step.
     """
 
     k: float = param(1e8, "N/m", "chosen", gt=0.0)
@@ -172,6 +173,11 @@ class EndStopParams(Checked):
     lower: float = param(0.0, "m", "Table A.1 (fully retracted)")
     boom_upper: float = param(0.80, "m", "chosen below the boom singularity, see docstring", gt=0.0)
     margin: float = param(0.01, "m", "chosen: valid range beyond the stops", gt=0.0)
+    ramp: float = param(
+        5e-4, "m", "chosen: damping ramp-in depth", gt=0.0,
+        doc="The damping grows linearly over the first `ramp` of penetration, so the stop "
+            "force is continuous at contact (an implicit solver cannot step over a jump).",
+    )
 
 
 @dataclass(frozen=True)
@@ -272,6 +278,11 @@ class PalletParams(Checked):
     ground_y: float = param(-1.0, "m", "chosen: ground 1 m below O0")
     g: float = param(9.81, "m/s^2", "standard gravity", gt=0.0)
     max_substep: float = param(2.5e-4, "s", "chosen (RK4, 28 rad/s leash mode)", gt=0.0)
+    ground_k: float = param(5e6, "N/m", "chosen: 0.5 mm static compression, 141 rad/s",
+                            gt=0.0)
+    ground_zeta: float = param(1.0, "-", "chosen: critically damped contact (no bounce)",
+                               ge=0.0)
+    ground_ramp: float = param(5e-4, "m", "chosen: contact damping ramp-in depth", gt=0.0)
 
     @property
     def rest_length(self) -> float:
