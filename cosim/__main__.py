@@ -1,0 +1,5 @@
+"""Command line: ``python -m cosim campaign|run ...`` (see ``python -m cosim -h``)."""
+
+from .cli import main
+
+raise SystemExit(main())

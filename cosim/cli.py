@@ -1,0 +1,75 @@
+"""Command-line interface of the scenario runner.
+
+Examples
+--------
+Run the 9 thesis runs (3 scenarios x 3 controllers) on all cores, write time series, plots and
+``summary.json`` to ``results/`` and print the table beside Table 8.1::
+
+    python -m cosim campaign --engine reference --out results
+
+One run, or a subset::
+
+    python -m cosim run --scenario progressive --controller vff-pi-hp --out results
+    python -m cosim campaign --scenario abrupt --controller p --controller 3smc
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .campaign import ENGINES, format_table, run_and_write, run_campaign
+from .scenarios import CONTROLLERS, SCENARIOS
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m cosim",
+                                description="Backhoe servo rig: thesis scenarios and campaigns.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp):
+        sp.add_argument("--engine", choices=ENGINES, default="reference",
+                        help="simulation engine (default: %(default)s)")
+        sp.add_argument("--out", type=Path, default=Path("results"),
+                        help="output folder (default: %(default)s)")
+        sp.add_argument("--duration", type=float, default=None,
+                        help="simulated time in s (default: the scenario's length)")
+
+    c = sub.add_parser("campaign", help="run scenarios x controllers in parallel")
+    common(c)
+    c.add_argument("--scenario", action="append", choices=list(SCENARIOS),
+                   help="scenario (repeat for several; default: all three)")
+    c.add_argument("--controller", action="append", choices=CONTROLLERS,
+                   help="controller (repeat for several; default: all three)")
+    c.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
+    c.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    r = sub.add_parser("run", help="run one scenario with one controller")
+    common(r)
+    r.add_argument("--scenario", required=True, choices=list(SCENARIOS))
+    r.add_argument("--controller", required=True, choices=CONTROLLERS)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.duration is not None and not args.duration > 0:
+        print(f"error: --duration must be > 0 s, got {args.duration}", file=sys.stderr)
+        return 2
+    if args.command == "campaign":
+        rows = run_campaign(args.engine, args.scenario, args.controller, args.out,
+                            jobs=args.jobs, duration=args.duration,
+                            progress=not args.no_progress)
+    else:
+        rows = [run_and_write(args.engine, args.scenario, args.controller, str(args.out),
+                              args.duration)]
+        from .results import write_summary
+
+        write_summary(args.out / "summary.json", rows, {"engine": args.engine})
+    print(format_table(rows))
+    print(f"\nresults in {args.out.resolve()} (summary.json, CSV time series, PNG plots)")
+    failed = [r for r in rows if r.get("error")]
+    for r in failed:
+        print(f"FAILED {r['scenario']}/{r['controller']}: {r['error']}", file=sys.stderr)
+    return 1 if failed else 0
