@@ -178,7 +178,7 @@ def test_workspace_extent_consistent_with_figure_2_6():
 
 
 # ------------------------------------------------------------------ range checks
-@pytest.mark.parametrize("i,name", enumerate(["boom", "dipper", "extender", "bucket"]))
+@pytest.mark.parametrize("i,name", list(enumerate(["boom", "dipper", "extender", "bucket"])))
 @pytest.mark.parametrize("where", ["low", "high", "nan"])
 def test_out_of_range_strokes_name_cylinder_and_value(i, name, where):
     x = [0.2, 0.2, 0.2, 0.2]
