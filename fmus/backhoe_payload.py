@@ -1,0 +1,83 @@
+"""Payload FMU: the external load on the tool point (components.loads).
+
+Parameter ``kind``: ``none``, ``chain`` (progressive load, section 5.1.2) or ``pallet`` (abrupt
+disturbance, section 5.1.3). The force depends directly on the tool position (chain) and on the
+tool position and velocity (pallet leash), so it is computed whenever it is read; the pallet's
+own dynamics advance in ``doStep`` with the tool moving at its input velocity over the step.
+"""
+
+from __future__ import annotations
+
+from pythonfmu import Fmi2Causality as C
+
+from components.loads import make_load
+
+try:
+    from .backhoe_fmu_base import BackhoeSlave, choice
+except ImportError:
+    from backhoe_fmu_base import BackhoeSlave, choice
+
+KINDS = ("none", "chain", "pallet")
+_TOOL = ("tool_x", "tool_y", "tool_vx", "tool_vy")
+
+
+class Payload(BackhoeSlave):
+    description = ("External load on the backhoe tool point: none, a heavy chain lifted "
+                   "progressively, or a 250 kg pallet on a leash (thesis section 5.1)")
+
+    output_dependencies = {"f_x": (), "f_y": ("tool_y", "tool_vy")}
+    initial_dependencies = {"f_x": (), "f_y": ("tool_y", "tool_vy")}
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.kind = "none"
+        for n in _TOOL:
+            setattr(self, n, 0.0)
+        self._f = (0.0, 0.0)
+        self.model = None
+        self.add_string_parameter("kind", "load: none, chain or pallet")
+        self.add_real("tool_x", C.input, "m", "tool point x in the base frame")
+        self.add_real("tool_y", C.input, "m", "tool point y in the base frame")
+        self.add_real("tool_vx", C.input, "m/s", "tool point velocity x")
+        self.add_real("tool_vy", C.input, "m/s", "tool point velocity y")
+        self.add_real("f_x", C.output, "N", "load force on the tool point, x (base frame)")
+        self.add_real("f_y", C.output, "N", "load force on the tool point, y (base frame)")
+
+    # outputs are computed from the present inputs and state when read
+    @property
+    def f_x(self) -> float:
+        return self._force()[0]
+
+    @f_x.setter
+    def f_x(self, value: float) -> None:  # restored with the FMU state; recomputed anyway
+        pass
+
+    @property
+    def f_y(self) -> float:
+        return self._force()[1]
+
+    @f_y.setter
+    def f_y(self, value: float) -> None:
+        pass
+
+    def _force(self) -> tuple[float, float]:
+        if self.model is None:
+            return (0.0, 0.0)
+        try:
+            return self.model.force(self.tool_x, self.tool_y, self.tool_vx, self.tool_vy)
+        except ValueError:
+            return self._f  # non-finite inputs: doStep reports them; keep the last force
+
+    def initialize(self) -> None:
+        choice("kind", self.kind, KINDS)
+        self.model = make_load(self.kind)
+
+    def step(self, t: float, h: float) -> None:
+        self.model.step(h, self.tool_x, self.tool_y, self.tool_vx, self.tool_vy)
+        self._f = self._force()
+
+    def model_state(self):
+        return None if self.model is None else self.model.get_state()
+
+    def set_model_state(self, state) -> None:
+        self.model.set_state(state)

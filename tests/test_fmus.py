@@ -1,0 +1,309 @@
+"""Built FMUs through fmpy's low-level FMI 2 API (marked ``fmu``).
+
+Each FMU validates, loads, initialises, steps 1000 times and terminates; several instances in
+one process stay independent; each reproduces its component model step by step exactly; bad
+input fails the step with a log message naming the variable; the SSP parses and is consistent.
+"""
+
+import math
+import sys
+from pathlib import Path
+
+import pytest
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.ssp.ssd import read_ssd
+from fmpy.validation import validate_fmu
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).parent))
+
+from fmu_util import Fmu  # noqa: E402
+
+import build  # noqa: E402
+from components.controllers import make_controller  # noqa: E402
+from components.drive import ValveCylinder as Drive  # noqa: E402
+from components.loads import PalletLoad  # noqa: E402
+from components.mechanics import Arm, gravity_cylinder_forces  # noqa: E402
+from components.parameters.control import VffPiHpParams  # noqa: E402
+from components.parameters.hydraulics import drive_params  # noqa: E402
+from components.power_unit import PowerUnit  # noqa: E402
+from components.trajectory import Trajectory as Profile  # noqa: E402
+from cosim.system import FMU_TYPES, connections, instances  # noqa: E402
+
+pytestmark = pytest.mark.fmu
+# Instances whose initialisation failed are never freed: pythonfmu 0.7 can only report an
+# exception in exitInitializationMode as fmi2Fatal, after which the FMI standard allows no
+# further call on any instance - and pythonfmu's fmi2FreeInstance after it corrupts memory.
+_KEEP = []
+H = 1e-3
+
+
+@pytest.fixture(scope="session")
+def built(tmp_path_factory):
+    out = tmp_path_factory.mktemp("build")
+    return build.build_all(out, quiet=True)
+
+
+def fmu(built, fmu_type, name, **init):
+    f = Fmu(built[fmu_type], name)
+    f.init(**init)
+    return f
+
+
+# ---------------------------------------------------------------- modelDescription
+@pytest.mark.parametrize("fmu_type", list(FMU_TYPES))
+def test_model_description_is_complete_and_valid(built, fmu_type):
+    path = built[fmu_type]
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    cs = md.coSimulation
+    assert cs.canGetAndSetFMUstate and not cs.canSerializeFMUstate
+    assert cs.canHandleVariableCommunicationStepSize
+    assert float(md.defaultExperiment.stepSize) == pytest.approx(1e-3)
+    units = {u.name for u in md.unitDefinitions}
+    for v in md.modelVariables:
+        assert v.description, v.name
+        if v.type == "Real":
+            assert v.unit in units, (fmu_type, v.name)
+    outputs = [v for v in md.modelVariables if v.causality == "output"]
+    assert len(md.outputs) == len(outputs) and md.initialUnknowns
+    # dependencies are declared (not "all inputs"): mechanics states depend on no input
+    if fmu_type == "BackhoeMechanics":
+        deps = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
+        assert deps["x_dipper"] == []
+        assert sorted(deps["f_hold_boom"]) == ["f_tool_x", "f_tool_y"]
+
+
+# ---------------------------------------------------------------- life cycle
+INIT = {
+    "HydraulicPowerUnit": {},
+    "ValveCylinder": {"drive": "dipper", "x": 0.3, "f_hold": -2e4},
+    "BackhoeMechanics": {"x0_boom": 0.1, "x0_extender": 0.02},
+    "Payload": {"kind": "pallet", "tool_y": -0.8},
+    "Trajectory": {"profile": "acceleration"},
+    "Controller": {"law": "3smc", "x_boom": 0.1, "x_dipper": 0.5, "x_extender": 0.02,
+                   "x_bucket": 0.3},
+}
+
+
+@pytest.mark.parametrize("fmu_type", list(FMU_TYPES))
+def test_loads_initialises_steps_1000_times_and_terminates(built, fmu_type):
+    f = fmu(built, fmu_type, f"{fmu_type}_1", **INIT[fmu_type])
+    outs = [v.name for v in f.md.modelVariables if v.causality == "output"]
+    for k in range(1000):
+        f.step(k * H, H)
+    values = f.get(*outs)
+    values = values if isinstance(values, list) else [values]
+    assert all(math.isfinite(v) for v in values)
+    f.close()
+
+
+def test_instances_are_independent_and_match_the_component(built):
+    a = fmu(built, "ValveCylinder", "boom", drive="boom", x=0.1, f_hold=-5e4)
+    b = fmu(built, "ValveCylinder", "dipper", drive="dipper", x=0.3, f_hold=-2e4)
+    ca, cb = Drive(drive_params("boom")), Drive(drive_params("dipper"))
+    ca.initialize(p_s=200e5, x=0.1, force=-5e4)
+    cb.initialize(p_s=200e5, x=0.3, force=-2e4)
+    for k in range(600):
+        ua, ub = 40 * math.sin(k * 0.01), -30 * math.cos(k * 0.013)
+        va, vb = 0.01 * math.sin(k * 0.02), -0.02 * math.sin(k * 0.03)
+        a.set(u=ua, v=va)
+        b.set(u=ub, v=vb)
+        a.step(k * H, H)
+        b.step(k * H, H)
+        ca.step(ua, 200e5, 0.1, va, H)
+        cb.step(ub, 200e5, 0.3, vb, H)
+        assert a.get("p_a", "p_b", "f", "q_s", "x_v") == [ca.p_a, ca.p_b, ca.force, ca.q_s,
+                                                          ca.x_v]
+        assert b.get("p_a", "p_b", "f", "q_s", "x_v") == [cb.p_a, cb.p_b, cb.force, cb.q_s,
+                                                          cb.x_v]
+    a.close()
+    b.close()
+
+
+def test_power_unit_matches_component(built):
+    f = fmu(built, "HydraulicPowerUnit", "hpu")
+    c = PowerUnit()
+    c.initialize()
+    for k in range(1500):
+        q = 1.2e-3 if 200 <= k < 900 else 0.0
+        f.set(q_dipper=q)
+        f.step(k * H, H)
+        c.step(q, H)
+        assert f.get("p_s", "q_pump", "swash") == [c.p_s, c.q_pump, c.swash]
+    f.close()
+
+
+def test_mechanics_matches_component(built):
+    x0 = (0.1, 0.5, 0.02, 0.3)
+    f = fmu(built, "BackhoeMechanics", "arm", **{f"x0_{n}": x for n, x in
+                                                 zip(("boom", "dipper", "extender", "bucket"),
+                                                     x0, strict=True)})
+    arm = Arm(x0=x0)
+    g = gravity_cylinder_forces(x0)
+    assert f.get("f_hold_boom", "f_hold_dipper") == pytest.approx(list(g[:2]), rel=1e-12)
+    names = [f"{p}_{n}" for p in ("x", "v") for n in ("boom", "dipper", "extender", "bucket")]
+    for k in range(800):
+        forces = [g[i] + (2e3 * math.sin(0.01 * k) if i == 1 else 0.0) for i in range(4)]
+        f.set(f_boom=forces[0], f_dipper=forces[1], f_extender=forces[2], f_bucket=forces[3],
+              f_tool_y=-500.0)
+        f.step(k * H, H)
+        arm.step(forces, (0.0, -500.0), H)
+        assert f.get(*names) == list(arm.get_state())
+    f.close()
+
+
+def test_payload_trajectory_controller_match_components(built):
+    load = fmu(built, "Payload", "load", kind="pallet", tool_y=0.0)
+    traj = fmu(built, "Trajectory", "traj", profile="progressive")
+    ctrl = fmu(built, "Controller", "ctrl", law="vff-pi-hp", scenario="progressive",
+               x_boom=0.1, x_dipper=0.5, x_extender=0.02, x_bucket=0.3)
+    pallet = PalletLoad()
+    prof = Profile("progressive")
+    law = make_controller("vff-pi-hp", VffPiHpParams.for_scenario("progressive"),
+                          x_hold=[0.1, 0.5, 0.02, 0.3])
+    law.reset([0.1, 0.5, 0.02, 0.3])
+    for k in range(2000):
+        t = k * H
+        ty, tvy = 0.9 + 0.3 * math.sin(t), 0.3 * math.cos(t)
+        load.set(tool_y=ty, tool_vy=tvy)
+        assert load.get("f_y") == pallet.force(0.0, ty, 0.0, tvy)[1]
+        load.step(t, H)
+        pallet.step(H, 0.0, ty, 0.0, tvy)
+        xr, vr = traj.get("x_ref", "v_ref")
+        # the FMU evaluates at t_prev + h, which may differ from k*h in the last bit
+        assert (xr, vr) == pytest.approx(prof.evaluate(t)[:2], rel=1e-12, abs=1e-15)
+        xd = xr + 1e-3 * math.sin(3 * t)
+        ctrl.set(x_ref=xr, v_ref=vr, x_dipper=xd, p_a=50e5, p_b=90e5)
+        ctrl.step(t, H)
+        u = law.step(xr, vr, [0.1, xd, 0.02, 0.3], 50e5, 90e5, 200e5)
+        assert ctrl.get("u_boom", "u_dipper", "u_extender", "u_bucket") == list(u)
+        traj.step(t, H)
+    for f in (load, traj, ctrl):
+        f.close()
+
+
+def test_state_rollback_through_fmi(built):
+    f = fmu(built, "ValveCylinder", "dipper", drive="dipper", x=0.3, f_hold=-2e4)
+    f.set(u=25.0)
+    for k in range(50):
+        f.step(k * H, H)
+    state = f.fmu.getFMUstate()
+    first = []
+    for k in range(50, 80):
+        f.step(k * H, H)
+        first.append(f.get("p_a", "p_b"))
+    f.fmu.setFMUstate(state)
+    again = []
+    for k in range(50, 80):
+        f.step(k * H, H)
+        again.append(f.get("p_a", "p_b"))
+    assert first == again
+    f.fmu.freeFMUstate(state)
+    f.close()
+
+
+def test_any_step_size(built):
+    for h, n in ((1e-3, 200), (0.2e-3, 1000), (5e-3, 40)):
+        f = fmu(built, "ValveCylinder", "dipper", drive="dipper", x=0.3, f_hold=-2e4)
+        f.set(u=20.0)
+        for k in range(n):
+            f.step(k * h, h)
+        assert math.isfinite(f.get("p_a"))
+        f.close()
+
+
+# ---------------------------------------------------------------- bad input
+@pytest.mark.parametrize("inputs, step, expect", [
+    ({"u": float("nan")}, H, "input u = nan"),
+    ({"p_s": float("inf")}, H, "input p_s = inf"),
+    ({"x": 0.9}, H, "piston position x = 0.9"),
+    ({"p_s": -5e5}, H, "supply pressure p_s"),
+    ({}, 0.0, "step size must be > 0"),
+    ({}, -1e-3, "step size must be > 0"),
+])
+def test_bad_input_fails_the_step_with_a_named_message(built, inputs, step, expect):
+    f = fmu(built, "ValveCylinder", "dipper", drive="dipper", x=0.3, f_hold=-2e4)
+    f.step(0.0, H)
+    before = f.get("p_a", "p_b", "f")
+    f.set(**inputs)
+    with pytest.raises(FMICallException):
+        f.step(H, step)
+    assert any(expect in m and "dipper" in m for _, m in f.messages), f.messages
+    after = f.get("p_a", "p_b", "f")
+    assert after == before and all(math.isfinite(v) for v in after)  # nothing NaN, nothing lost
+    f.close()
+
+
+def test_arm_rejects_non_finite_force(built):
+    f = fmu(built, "BackhoeMechanics", "arm", x0_boom=0.1)
+    f.set(f_dipper=float("nan"))
+    with pytest.raises(FMICallException):
+        f.step(0.0, H)
+    assert any("f_dipper" in m for _, m in f.messages)
+    f.close()
+
+
+@pytest.mark.parametrize("fmu_type, params, expect", [
+    ("ValveCylinder", {"drive": "stick"}, "drive"),
+    ("Controller", {"law": "pid"}, "law"),
+    ("Payload", {"kind": "anvil"}, "kind"),
+    ("Trajectory", {"profile": "zigzag"}, "profile"),
+    ("HydraulicPowerUnit", {"v_control": -1.0}, "v_control"),
+    ("BackhoeMechanics", {"x0_dipper": 2.0}, "dipper"),
+])
+def test_bad_parameters_fail_initialisation_naming_them(built, fmu_type, params, expect):
+    f = Fmu(built[fmu_type], "bad")
+    with pytest.raises(FMICallException):
+        f.init(**params)
+    assert any(expect in m for _, m in f.messages), f.messages
+    _KEEP.append(f)
+
+
+# ---------------------------------------------------------------- build and SSP
+def test_ssp_is_parsed_by_fmpy_and_consistent(built):
+    ssd = read_ssd(str(built["ssp"]))
+    elements = {e.name: e for e in ssd.system.elements}
+    assert set(elements) == {i.name for i in instances()}
+    assert len(ssd.system.connections) == len(connections())
+    mds = {t: read_model_description(str(built[t])) for t in FMU_TYPES}
+    types = {i.name: i.fmu_type for i in instances()}
+    for c in ssd.system.connections:
+        out = {v.name: v for v in mds[types[c.startElement]].modelVariables}[c.startConnector]
+        inp = {v.name: v for v in mds[types[c.endElement]].modelVariables}[c.endConnector]
+        assert out.causality == "output" and inp.causality == "input", c
+        assert out.unit == inp.unit, c
+    # every input of every instance is connected exactly once
+    ends = [(c.endElement, c.endConnector) for c in ssd.system.connections]
+    assert len(ends) == len(set(ends))
+    for name, t in types.items():
+        for v in mds[t].modelVariables:
+            if v.causality == "input":
+                assert (name, v.name) in ends, (name, v.name)
+
+
+def test_rebuild_only_what_changed(built, tmp_path):
+    out = Path(built["ssp"]).parent
+    mtimes = {t: Path(built[t]).stat().st_mtime_ns for t in FMU_TYPES}
+    build.build_all(out, quiet=True)
+    assert {t: Path(built[t]).stat().st_mtime_ns for t in FMU_TYPES} == mtimes
+
+
+def test_missing_wrapper_is_a_clear_build_error(tmp_path):
+    with pytest.raises(build.BuildError, match="Nope: wrapper script .* not found"):
+        build.build_fmu("Nope", "does_not_exist.py", tmp_path, {})
+
+
+def test_requirements_are_bundled(built):
+    import zipfile
+
+    names = zipfile.ZipFile(built["ValveCylinder"]).namelist()
+    assert "resources/requirements.txt" in names
+    assert "resources/components/drive.py" in names
+    assert "resources/backhoe_valve_cylinder.py" in names
+    text = zipfile.ZipFile(built["ValveCylinder"]).read("resources/requirements.txt").decode()
+    assert "numpy" in text and "scipy" in text
+
+
