@@ -1,0 +1,90 @@
+"""Our FMUs in an independent co-simulation tool: DNV's libcosim (through libcosimpy).
+
+libcosim loads the FMUs with its own FMI importer (FMI Library), sets the parameters, connects
+the supply pressure and flow of a power unit and a dipper drive, and steps them with its fixed-step
+(Jacobi) algorithm at 1 ms. The same Jacobi loop over the component models gives the same
+numbers; the Trajectory FMU reproduces the profile.
+"""
+
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+libcosim = pytest.importorskip("libcosimpy")
+from libcosimpy.CosimExecution import CosimExecution  # noqa: E402
+from libcosimpy.CosimObserver import CosimObserver  # noqa: E402
+from libcosimpy.CosimSlave import CosimLocalSlave  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import build  # noqa: E402
+from components.drive import ValveCylinder  # noqa: E402
+from components.parameters.hydraulics import drive_params  # noqa: E402
+from components.power_unit import PowerUnit  # noqa: E402
+from components.trajectory import Trajectory  # noqa: E402
+
+pytestmark = pytest.mark.fmu
+NS = 1_000_000  # 1 ms in ns
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    return build.build_all(tmp_path_factory.mktemp("build"), quiet=True)
+
+
+def vrefs(path):
+    from fmpy import read_model_description
+
+    return {v.name: v.valueReference for v in read_model_description(str(path)).modelVariables}
+
+
+def test_trajectory_in_libcosim(built):
+    ex = CosimExecution.from_step_size(step_size=NS)
+    i = ex.add_local_slave(CosimLocalSlave(fmu_path=str(built["Trajectory"]),
+                                           instance_name="traj"))
+    vr = vrefs(built["Trajectory"])
+    ex.string_initial_value(i, vr["profile"], "acceleration")
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    assert ex.simulate_until(target_time=3 * 10**9)
+    x, v = obs.last_real_values(slave_index=i, variable_references=[vr["x_ref"], vr["v_ref"]])
+    assert (x, v) == pytest.approx(Trajectory("acceleration").evaluate(3.0)[:2], abs=1e-12)
+
+
+def test_power_unit_and_dipper_drive_coupled_in_libcosim(built):
+    ex = CosimExecution.from_step_size(step_size=NS)
+    hpu = ex.add_local_slave(CosimLocalSlave(fmu_path=str(built["HydraulicPowerUnit"]),
+                                             instance_name="hpu"))
+    dip = ex.add_local_slave(CosimLocalSlave(fmu_path=str(built["ValveCylinder"]),
+                                             instance_name="dipper"))
+    vh, vd = vrefs(built["HydraulicPowerUnit"]), vrefs(built["ValveCylinder"])
+    u, x, f_hold = 5.0, 0.3, -2e4
+    ex.string_initial_value(dip, vd["drive"], "dipper")
+    ex.real_initial_value(dip, vd["u"], u)
+    ex.real_initial_value(dip, vd["x"], x)
+    ex.real_initial_value(dip, vd["f_hold"], f_hold)
+    ex.real_initial_value(dip, vd["p_s"], 200e5)
+    ex.connect_real_variables(hpu, vh["p_s"], dip, vd["p_s"])
+    ex.connect_real_variables(dip, vd["q_s"], hpu, vh["q_dipper"])
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    n = 300
+    assert ex.simulate_until(target_time=n * NS)
+    got_ps = obs.last_real_values(slave_index=hpu, variable_references=[vh["p_s"]])[0]
+    got_pa, got_pb = obs.last_real_values(slave_index=dip,
+                                          variable_references=[vd["p_a"], vd["p_b"]])
+
+    # the same Jacobi coupling over the component models
+    unit, drive = PowerUnit(), ValveCylinder(drive_params("dipper"))
+    drive.initialize(p_s=200e5, x=x, force=f_hold, u=u)
+    # libcosim initialises each FMU from its start values (it does not propagate connected
+    # values during initialisation): the power unit starts with q_dipper = 0
+    unit.initialize(q_load=0.0)
+    for k in range(n):
+        p_s, q_s = unit.p_s, drive.q_s
+        drive.step(u, p_s, x, 0.0, 1e-3, k * 1e-3)
+        unit.step(q_s, 1e-3)
+    assert got_ps == pytest.approx(unit.p_s, rel=1e-9)
+    assert (got_pa, got_pb) == pytest.approx((drive.p_a, drive.p_b), rel=1e-9)
+    assert got_pa > drive_params("dipper").p_floor and math.isfinite(got_pb)
