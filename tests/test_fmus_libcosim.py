@@ -88,3 +88,18 @@ def test_power_unit_and_dipper_drive_coupled_in_libcosim(built):
     assert got_ps == pytest.approx(unit.p_s, rel=1e-9)
     assert (got_pa, got_pb) == pytest.approx((drive.p_a, drive.p_b), rel=1e-9)
     assert got_pa > drive_params("dipper").p_floor and math.isfinite(got_pb)
+
+
+def test_libcosim_reads_and_runs_the_system_ssp(built):
+    """libcosim's own SSP parser builds the nine-instance system from BackhoeSystem.ssp.
+
+    (libcosim initialises every FMU from its start values and couples them with plain Jacobi
+    steps; our master adds the initialisation and coupling the stiff hydraulics need, so this
+    only checks that the file is standard and the system steps.)
+    """
+    from cosim.system import instances
+
+    ex = CosimExecution.from_ssp_file(ssp_path=str(built["ssp"]), step_size=NS)
+    names = {i.name.decode() for i in ex.slave_infos()}
+    assert names == {i.name for i in instances()}
+    assert ex.simulate_until(target_time=50 * NS)
