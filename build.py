@@ -261,16 +261,38 @@ def build_all(out: Path, force: bool = False, quiet: bool = False) -> dict[str, 
     return {**paths, "ssp": ssp}
 
 
+def interface_table(fmu_paths: dict[str, Path]) -> str:
+    """Markdown table of every FMU's variables, generated from the modelDescription files."""
+    from fmpy import read_model_description
+
+    sys.path.insert(0, str(ROOT))
+    from cosim.system import FMU_TYPES
+
+    lines = ["| FMU | variable | causality | variability | unit | start | description |",
+             "|---|---|---|---|---|---|---|"]
+    for fmu_type in FMU_TYPES:
+        md = read_model_description(str(fmu_paths[fmu_type]))
+        for v in md.modelVariables:
+            start = "" if v.start is None else str(v.start)
+            lines.append(f"| {fmu_type} | `{v.name}` | {v.causality} | {v.variability} | "
+                         f"{v.unit or ''} | {start} | {v.description or ''} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "build", help="output folder")
     ap.add_argument("--force", action="store_true", help="rebuild everything")
+    ap.add_argument("--interface-table", action="store_true",
+                    help="print the Markdown interface table of the FMUs (for the README)")
     args = ap.parse_args(argv)
     try:
-        build_all(args.out, force=args.force)
+        paths = build_all(args.out, force=args.force, quiet=args.interface_table)
     except BuildError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    if args.interface_table:
+        print(interface_table(paths), end="")
     return 0
 
 

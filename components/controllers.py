@@ -184,6 +184,11 @@ class Controller:
         _finite("p_s", p_s, "Pa")
         return np.array(self._step(x_ref, v_ref, xs, p_a, p_b))
 
+    def step_unchecked(self, x_ref: float, v_ref: float, xs: list[float], p_a_dipper: float,
+                       p_b_dipper: float) -> list[float]:
+        """:meth:`step` for callers that have checked the inputs (plain floats; a list back)."""
+        return self._step(x_ref, v_ref, xs, p_a_dipper, p_b_dipper)
+
     def get_state(self) -> dict[str, Any]:
         """The controller's state as plain data (for FMU get/set state and rollback)."""
         state = {"law": self.law, "k": self._k,

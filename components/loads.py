@@ -174,7 +174,7 @@ class PalletLoad(NoLoad):
         """Advance the pallet by ``h`` (s), the tool moving at constant velocity over the step.
 
         Fixed RK4 sub-steps of at most ``max_substep`` (the contact mode, 141 rad/s and
-        critically damped, is well inside RK4's stability region at 0.25 ms).
+        critically damped, is well inside RK4's stability region at 0.5 ms).
         """
         _, ty, _, tvy = _check_tool(tool_x, tool_y, tool_vx, tool_vy)
         if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0.0):

@@ -36,6 +36,7 @@ class Controller(BackhoeSlave):
                    "with holding control of boom, extender and bucket (thesis Chapters 6-8)")
 
     output_dependencies = {n: () for n in _OUT}
+    rollback_on_bad_output = False  # commands are saturated to +-100 %: finite by construction
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -91,7 +92,8 @@ class Controller(BackhoeSlave):
         xs = [self.x_boom, self.x_dipper, self.x_extender, self.x_bucket]
         u = None
         while self._next * ts < end - 1e-9 * ts:
-            u = self.model.step(self.x_ref, self.v_ref, xs, self.p_a, self.p_b, self.p_s)
+            # inputs checked finite by the base class
+            u = self.model.step_unchecked(self.x_ref, self.v_ref, xs, self.p_a, self.p_b)
             self._next += 1
         if u is not None:
             self.u_boom, self.u_dipper, self.u_extender, self.u_bucket = (float(a) for a in u)

@@ -92,6 +92,11 @@ class BackhoeSlave(Fmi2Slave):
     #: unknowns at the end of initialisation (outputs, calculated parameters) -> inputs they
     #: depend on; defaults to "every output depends on no input"
     initial_dependencies: ClassVar[dict[str, tuple[str, ...]]] = {}
+    #: save the component state before each step so a step that would produce a non-finite
+    #: output can be undone; a wrapper whose outputs are finite by construction for finite
+    #: inputs (saturated laws, closed-form profiles) may switch it off to save time - the step
+    #: still fails on a non-finite output
+    rollback_on_bad_output: ClassVar[bool] = True
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -182,14 +187,17 @@ class BackhoeSlave(Fmi2Slave):
             if not (math.isfinite(h) and h > 0.0):
                 raise InputRangeError(f"step size must be > 0 s, got {step_size!r}")
             self.check_inputs(t)
-            saved = self.model_state()
-            outputs = [getattr(self, n) for n in self._outputs]
+            rollback = self.rollback_on_bad_output
+            if rollback:
+                saved = self.model_state()
+                outputs = [getattr(self, n) for n in self._outputs]
             self.step(t, h)
             bad = [n for n in self._outputs if not math.isfinite(getattr(self, n))]
             if bad:
-                self.set_model_state(saved)
-                for n, value in zip(self._outputs, outputs, strict=True):
-                    setattr(self, n, value)
+                if rollback:
+                    self.set_model_state(saved)
+                    for n, value in zip(self._outputs, outputs, strict=True):
+                        setattr(self, n, value)
                 raise InputRangeError(
                     "non-finite output(s) " + ", ".join(bad) + "; step rejected")
         except (InputRangeError, ParameterError, ValueError, ArithmeticError) as exc:

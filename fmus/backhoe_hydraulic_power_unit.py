@@ -50,10 +50,17 @@ class HydraulicPowerUnit(BackhoeSlave):
         units = {"v_control": "m3", "c_leak": "m3/(Pa.s)", "k_p": "1/Pa", "k_i": "1/(Pa.s)",
                  "f_swash": "Hz", "zeta_swash": "1", "displacement": "m3", "speed": "1",
                  "p_relief": "Pa"}
-        docs = {n: r["doc"] or r["source"] for n in _PARAMS
-                for r in PowerUnitParams.describe() if r["name"] == n}
-        docs["displacement"] = "pump displacement per revolution (eq. 2.47), m3/rev"
-        docs["speed"] = "motor speed in rev/min (eq. 2.47)"
+        docs = {
+            "v_control": "control volume between pump and valves (Table 3.5)",
+            "c_leak": "leakage coefficient of the control volume (reading of Table 3.5)",
+            "k_p": "proportional gain of the pressure compensator (eq. 2.49 reading)",
+            "k_i": "integral gain of the pressure compensator (stroking-piston integration)",
+            "f_swash": "swash-plate eigenfrequency (eq. 2.50, reading of Table 3.5)",
+            "zeta_swash": "swash-plate damping ratio (eq. 2.50, reading of Table 3.5)",
+            "displacement": "pump displacement per revolution (eq. 2.47), m3/rev",
+            "speed": "motor speed in rev/min (eq. 2.47)",
+            "p_relief": "main relief valve cracking pressure",
+        }
         for name in _PARAMS:
             self.add_real(name, C.parameter, units[name], docs[name])
         self.add_real("h_max", C.parameter, "s", "longest internal sub-step")

@@ -33,7 +33,8 @@ class Payload(BackhoeSlave):
         self.kind = "none"
         for n in _TOOL:
             setattr(self, n, 0.0)
-        self._f = (0.0, 0.0)
+        self.f_x = 0.0
+        self.f_y = 0.0
         self.model = None
         self.add_string_parameter("kind", "load: none, chain or pallet")
         self.add_real("tool_x", C.input, "m", "tool point x in the base frame")
@@ -42,23 +43,7 @@ class Payload(BackhoeSlave):
         self.add_real("tool_vy", C.input, "m/s", "tool point velocity y")
         self.add_real("f_x", C.output, "N", "load force on the tool point, x (base frame)")
         self.add_real("f_y", C.output, "N", "load force on the tool point, y (base frame)")
-
-    # outputs are computed from the present inputs and state when read
-    @property
-    def f_x(self) -> float:
-        return self._force()[0]
-
-    @f_x.setter
-    def f_x(self, value: float) -> None:  # restored with the FMU state; recomputed anyway
-        pass
-
-    @property
-    def f_y(self) -> float:
-        return self._force()[1]
-
-    @f_y.setter
-    def f_y(self, value: float) -> None:
-        pass
+        self._out_vrs = {v.value_reference for v in self.vars.values() if v.name in ("f_x", "f_y")}
 
     def _force(self) -> tuple[float, float]:
         if self.model is None:
@@ -66,15 +51,22 @@ class Payload(BackhoeSlave):
         try:
             return self.model.force(self.tool_x, self.tool_y, self.tool_vx, self.tool_vy)
         except ValueError:
-            return self._f  # non-finite inputs: doStep reports them; keep the last force
+            return (self.f_x, self.f_y)  # non-finite inputs: doStep reports them
+
+    def get_real(self, vrs):
+        # the force depends directly on the tool inputs: computed when it is read
+        if not self._out_vrs.isdisjoint(vrs):
+            self.f_x, self.f_y = self._force()
+        return super().get_real(vrs)
 
     def initialize(self) -> None:
         choice("kind", self.kind, KINDS)
         self.model = make_load(self.kind)
+        self.f_x, self.f_y = self._force()
 
     def step(self, t: float, h: float) -> None:
         self.model.step(h, self.tool_x, self.tool_y, self.tool_vx, self.tool_vy)
-        self._f = self._force()
+        self.f_x, self.f_y = self._force()
 
     def model_state(self):
         return None if self.model is None else self.model.get_state()

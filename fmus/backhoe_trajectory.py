@@ -24,6 +24,7 @@ class Trajectory(BackhoeSlave):
                    "polynomial profiles (thesis Chapter 5)")
 
     output_dependencies = {"x_ref": (), "v_ref": (), "a_ref": (), "j_ref": ()}
+    rollback_on_bad_output = False  # closed-form polynomials of the time: finite by construction
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -277,7 +277,8 @@ class PalletParams(Checked):
     eye_height: float = param(0.15, "m", "chosen (pallet height)", ge=0.0)
     ground_y: float = param(-1.0, "m", "chosen: ground 1 m below O0")
     g: float = param(9.81, "m/s^2", "standard gravity", gt=0.0)
-    max_substep: float = param(2.5e-4, "s", "chosen (RK4, 28 rad/s leash mode)", gt=0.0)
+    max_substep: float = param(5e-4, "s", "chosen (RK4; 28 rad/s leash, 141 rad/s contact)",
+                               gt=0.0)
     ground_k: float = param(5e6, "N/m", "chosen: 0.5 mm static compression, 141 rad/s",
                             gt=0.0)
     ground_zeta: float = param(1.0, "-", "chosen: critically damped contact (no bounce)",

@@ -1,0 +1,75 @@
+"""Microseconds per doStep of each FMU through fmpy, with one setReal of all inputs before and
+one getReal of all outputs after each step (what a master does per FMU per step).
+
+Run: ``python benchmarks/bench_fmus.py [--out build]`` (builds the FMUs when missing). Prints
+the best of three repeats of 3000 steps; targets: ValveCylinder <= 40 us, BackhoeMechanics
+<= 120 us, the others <= 20 us.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from fmu_util import Fmu  # noqa: E402
+
+import build  # noqa: E402
+
+N = 3000
+TARGET = {"ValveCylinder": 40.0, "BackhoeMechanics": 120.0}
+INIT = {
+    "HydraulicPowerUnit": {},
+    "ValveCylinder": {"drive": "dipper", "x": 0.3, "f_hold": -2e4, "u": 10.0},
+    "BackhoeMechanics": {"x0_boom": 0.1, "x0_extender": 0.02},
+    "Payload": {"kind": "pallet", "tool_y": -0.8},
+    "Trajectory": {"profile": "progressive"},
+    "Controller": {"law": "vff-pi-hp", "x_boom": 0.1, "x_dipper": 0.5, "x_extender": 0.02,
+                   "x_bucket": 0.3},
+}
+
+
+def bench(path: Path, fmu_type: str) -> float:
+    f = Fmu(path, f"bench_{fmu_type}")
+    f.init(**INIT[fmu_type])
+    ins = [v for v in f.md.modelVariables if v.causality == "input"]
+    outs = [v.valueReference for v in f.md.modelVariables if v.causality == "output"]
+    in_vrs = [v.valueReference for v in ins]
+    values = [float(v.start) if v.start is not None else 0.0 for v in ins]
+    if fmu_type == "BackhoeMechanics":
+        values = f.get(*[f"f_hold_{c}" for c in ("boom", "dipper", "extender", "bucket")]) + [
+            0.0, 0.0]
+    fmu = f.fmu
+    best = float("inf")
+    k = 0
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(N):
+            if in_vrs:
+                fmu.setReal(in_vrs, values)
+            fmu.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
+            fmu.getReal(outs)
+            k += 1
+        best = min(best, (time.perf_counter() - t0) / N * 1e6)
+    f.close()
+    return best
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", type=Path, default=ROOT / "build")
+    args = ap.parse_args(argv)
+    paths = build.build_all(args.out, quiet=True)
+    print(f"{'FMU':<22}{'us per doStep':>14}{'target':>9}")
+    for fmu_type in INIT:
+        us = bench(paths[fmu_type], fmu_type)
+        print(f"{fmu_type:<22}{us:>14.1f}{TARGET.get(fmu_type, 20.0):>9.0f}")
+
+
+if __name__ == "__main__":
+    main()
