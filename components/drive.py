@@ -93,6 +93,8 @@ class ValveCylinder:
     ----------------------------------------
     p_a, p_b : chamber pressures (Pa, gauge)
     force : ``p_a A_A - p_b A_B`` (N), positive pushes the piston out
+    force_mean : mean force over the last step (N; trapezoidal over the sub-steps): the impulse
+        the mechanism received, divided by the step
     q_s : mean flow drawn from the supply port over the last step (m^3/s)
     q_t : mean flow returned to tank (valve return port and relief) over the last step (m^3/s)
     x_v : spool position (%), clipped to +-100
@@ -137,6 +139,7 @@ class ValveCylinder:
         self._u0 = 0.0
         # outputs
         self.force = 0.0
+        self.force_mean = 0.0
         self.q_s = 0.0
         self.q_t = 0.0
         self.x_v = 0.0
@@ -182,6 +185,7 @@ class ValveCylinder:
         self._u0 = uc
         self.x_v = min(max(uc, -100.0), 100.0)
         self.force = self.p_a * self.area_a - self.p_b * self.area_b
+        self.force_mean = self.force
         o = opening(self.x_v, self._db)
         self.q_s = self.orifice.supply_flow(o, p_s, self.p_a, self.p_b)
         self.q_t = 0.0
@@ -200,12 +204,12 @@ class ValveCylinder:
     def get_state(self) -> tuple:
         """Complete state as plain data (for FMU get/set state and rollback)."""
         return (tuple(self.spool), self.p_a, self.p_b, self.time, tuple(self._hist), self._u0,
-                self.force, self.q_s, self.q_t, self.x_v)
+                self.force, self.force_mean, self.q_s, self.q_t, self.x_v)
 
     def set_state(self, state: tuple) -> None:
         """Restore a state returned by :meth:`get_state`."""
-        spool, self.p_a, self.p_b, self.time, hist, self._u0, self.force, self.q_s, self.q_t, \
-            self.x_v = state
+        (spool, self.p_a, self.p_b, self.time, hist, self._u0, self.force, self.force_mean,
+         self.q_s, self.q_t, self.x_v) = state
         self.spool = list(spool)
         self._hist = deque(hist)
 
@@ -273,6 +277,8 @@ class ValveCylinder:
         beta = self._beta
         p_a, p_b = self.p_a, self.p_b
         vol_s = vol_t = vol_c = 0.0
+        impulse = 0.0
+        f_old = p_a * aa - p_b * ab
         for k in range(n):
             uk = self._delayed(t0 + k * hs) if delayed else u
             xv_old = s[ix]
@@ -342,6 +348,9 @@ class ValveCylinder:
                 vol_s += hs * qb
                 vol_t -= hs * qa
             vol_t -= hs * (ra + rb)
+            f_new = pa_new * aa - pb_new * ab
+            impulse += 0.5 * hs * (f_old + f_new)
+            f_old = f_new
             p_a, p_b = pa_new, pb_new
         self.spool = s
         self.p_a, self.p_b = p_a, p_b
@@ -349,6 +358,7 @@ class ValveCylinder:
         xv = s[ix]
         self.x_v = 100.0 if xv > 100.0 else (-100.0 if xv < -100.0 else xv)
         self.force = p_a * aa - p_b * ab
+        self.force_mean = impulse / h
         self.q_s = vol_s / h
         self.q_t = vol_t / h
         self.compressed_volume_change = vol_c

@@ -19,27 +19,34 @@ from components.metrics import THESIS_TABLE_8_1
 from .results import RunResult, write_summary
 from .scenarios import CONTROLLERS, SCENARIOS
 
-ENGINES = ("reference",)
-"""Simulation engines the campaign can run."""
+ENGINES = ("cosim", "reference")
+"""Simulation engines: the FMU co-simulation (default) and the monolithic reference."""
 
 
 def simulate(engine: str, scenario: str, controller: str, duration: float | None = None,
              **options) -> RunResult:
-    """Run one scenario x controller on ``engine`` and return its result."""
+    """Run one scenario x controller on ``engine`` and return its result.
+
+    ``options`` go to the engine: for ``cosim`` ``ssp``, ``replace``, ``coupling``.
+    """
     if engine == "reference":
         from .reference import ReferenceSimulation
 
         return ReferenceSimulation(scenario, controller, duration=duration, **options).run()
+    if engine == "cosim":
+        from .engine import run_cosim
+
+        return run_cosim(scenario, controller, duration=duration, **options)
     raise ValueError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
 
 
 def run_and_write(engine: str, scenario: str, controller: str, out: str,
-                  duration: float | None = None) -> dict:
+                  duration: float | None = None, options: dict | None = None) -> dict:
     """Worker: simulate, write CSV and PNG, return the summary row (never raises)."""
     stem = f"{scenario}_{controller}"
     out_dir = Path(out)
     try:
-        result = simulate(engine, scenario, controller, duration)
+        result = simulate(engine, scenario, controller, duration, **(options or {}))
     except Exception as exc:  # a run must not take the campaign down
         return {"scenario": scenario, "controller": controller, "engine": engine,
                 "rms_error_m": None, "peak_error_m": None, "sim_time_s": 0.0,
@@ -56,11 +63,17 @@ def run_and_write(engine: str, scenario: str, controller: str, out: str,
 
 def run_campaign(engine: str, scenarios=None, controllers=None, out: str | Path = "results",
                  jobs: int | None = None, duration: float | None = None,
-                 progress: bool = True) -> list[dict]:
+                 progress: bool = True, options: dict | None = None) -> list[dict]:
     """Run every scenario x controller in parallel processes; write ``summary.json``.
 
-    Returns the summary rows in the order of Table 8.1.
+    Returns the summary rows in the order of Table 8.1. For the co-simulation the FMUs are
+    built first (once, here) when they are missing or stale.
     """
+    options = dict(options or {})
+    if engine == "cosim":
+        from .engine import ensure_built
+
+        options["ssp"] = str(ensure_built(options.get("ssp")))
     scenarios = list(scenarios or SCENARIOS)
     controllers = list(controllers or CONTROLLERS)
     for s in scenarios:
@@ -81,7 +94,8 @@ def run_campaign(engine: str, scenarios=None, controllers=None, out: str | Path 
         todo = []
         try:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futures = {pool.submit(run_and_write, engine, s, c, str(out), duration): (s, c)
+                futures = {pool.submit(run_and_write, engine, s, c, str(out), duration,
+                                       options): (s, c)
                            for s, c in pending}
                 for fut in as_completed(futures):
                     key = futures[fut]

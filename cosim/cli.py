@@ -29,8 +29,15 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     def common(sp):
-        sp.add_argument("--engine", choices=ENGINES, default="reference",
+        sp.add_argument("--engine", choices=ENGINES, default="cosim",
                         help="simulation engine (default: %(default)s)")
+        sp.add_argument("--ssp", type=Path, default=None,
+                        help="system file for cosim (default: build/BackhoeSystem.ssp, "
+                             "built when missing or stale)")
+        sp.add_argument("--replace", action="append", default=[], metavar="INSTANCE=FMU",
+                        help="cosim: run INSTANCE with another FMU (repeatable)")
+        sp.add_argument("--coupling", choices=("gauss-seidel", "jacobi"),
+                        default="gauss-seidel", help="cosim coupling scheme")
         sp.add_argument("--out", type=Path, default=Path("results"),
                         help="output folder (default: %(default)s)")
         sp.add_argument("--duration", type=float, default=None,
@@ -57,13 +64,33 @@ def main(argv: list[str] | None = None) -> int:
     if args.duration is not None and not args.duration > 0:
         print(f"error: --duration must be > 0 s, got {args.duration}", file=sys.stderr)
         return 2
+    options = {}
+    if args.engine == "cosim":
+        replace = {}
+        for item in args.replace:
+            inst, sep, path = item.partition("=")
+            if not sep or not inst or not path:
+                print(f"error: --replace expects INSTANCE=path/to.fmu, got {item!r}",
+                      file=sys.stderr)
+                return 2
+            replace[inst] = path
+        options = {"replace": replace, "coupling": args.coupling}
+        if args.ssp is not None:
+            options["ssp"] = str(args.ssp)
+    elif args.replace or args.ssp:
+        print("error: --replace and --ssp apply to --engine cosim only", file=sys.stderr)
+        return 2
     if args.command == "campaign":
         rows = run_campaign(args.engine, args.scenario, args.controller, args.out,
                             jobs=args.jobs, duration=args.duration,
-                            progress=not args.no_progress)
+                            progress=not args.no_progress, options=options)
     else:
+        if args.engine == "cosim":
+            from .engine import ensure_built
+
+            options["ssp"] = str(ensure_built(options.get("ssp")))
         rows = [run_and_write(args.engine, args.scenario, args.controller, str(args.out),
-                              args.duration)]
+                              args.duration, options)]
         from .results import write_summary
 
         write_summary(args.out / "summary.json", rows, {"engine": args.engine})

@@ -92,7 +92,7 @@ def connections() -> list[Connection]:
             Connection(f"arm.x_{d}", f"{d}.x"),
             Connection(f"arm.v_{d}", f"{d}.v"),
             Connection(f"arm.f_hold_{d}", f"{d}.f_hold"),
-            Connection(f"{d}.f", f"arm.f_{d}"),
+            Connection(f"{d}.f_mean", f"arm.f_{d}"),
             Connection(f"{d}.q_s", f"hpu.q_{d}"),
             Connection(f"arm.x_{d}", f"ctrl.x_{d}"),
         ]

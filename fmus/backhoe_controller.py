@@ -36,6 +36,8 @@ class Controller(BackhoeSlave):
                    "with holding control of boom, extender and bucket (thesis Chapters 6-8)")
 
     output_dependencies = {n: () for n in _OUT}
+    # the hold targets (and so every later command) come from the strokes at initialisation
+    initial_dependencies = {n: tuple(f"x_{c}" for c in CYL) for n in _OUT}
     rollback_on_bad_output = False  # commands are saturated to +-100 %: finite by construction
 
     def __init__(self, **kwargs):

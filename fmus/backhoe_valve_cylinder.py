@@ -27,9 +27,10 @@ class ValveCylinder(BackhoeSlave):
     description = ("Proportional valve (4WRKE/4WRTE/4WREE) and asymmetric cylinder of the "
                    "CASE 580 backhoe; parameter 'drive' selects boom, dipper, extender, bucket")
 
-    output_dependencies = {"f": (), "p_a": (), "p_b": (), "q_s": (), "x_v": ()}
+    output_dependencies = {"f": (), "f_mean": (), "p_a": (), "p_b": (), "q_s": (), "x_v": ()}
     initial_dependencies = {
-        "f": ("f_hold", "p_s"), "p_a": ("f_hold", "p_s"), "p_b": ("f_hold", "p_s"),
+        "f": ("f_hold", "p_s"), "f_mean": ("f_hold", "p_s"), "p_a": ("f_hold", "p_s"),
+        "p_b": ("f_hold", "p_s"),
         "q_s": ("f_hold", "p_s", "u"), "x_v": ("u",),
     }
 
@@ -44,6 +45,7 @@ class ValveCylinder(BackhoeSlave):
         self.v = 0.0
         self.f_hold = 0.0
         self.f = 0.0
+        self.f_mean = 0.0
         self.p_a = 0.0
         self.p_b = 0.0
         self.q_s = 0.0
@@ -60,6 +62,8 @@ class ValveCylinder(BackhoeSlave):
         self.add_real("f_hold", C.input, "N",
                       "force to hold at initialisation (static load of the mechanics)")
         self.add_real("f", C.output, "N", "cylinder force on the mechanism, p_a*A_a - p_b*A_b")
+        self.add_real("f_mean", C.output, "N",
+                      "mean cylinder force over the last step (impulse / step size)")
         self.add_real("p_a", C.output, "Pa", "piston-side chamber pressure")
         self.add_real("p_b", C.output, "Pa", "rod-side chamber pressure")
         self.add_real("q_s", C.output, "m3/s", "mean flow drawn from supply over the step")
@@ -78,7 +82,8 @@ class ValveCylinder(BackhoeSlave):
 
     def _publish(self) -> None:
         m = self.model
-        self.f, self.p_a, self.p_b, self.q_s, self.x_v = m.force, m.p_a, m.p_b, m.q_s, m.x_v
+        self.f, self.f_mean = m.force, m.force_mean
+        self.p_a, self.p_b, self.q_s, self.x_v = m.p_a, m.p_b, m.q_s, m.x_v
 
     def model_state(self):
         return None if self.model is None else self.model.get_state()

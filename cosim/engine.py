@@ -1,0 +1,123 @@
+"""One thesis run through the FMUs: build/check the system, run the master, record a RunResult.
+
+The system comes from ``BackhoeSystem.ssp`` (built by ``build.py`` when missing or stale); the
+run's parameters (scenario posture, load, profile, controller) override the SSP's defaults;
+``replace`` swaps instances' FMUs (checked against the interface). Recording follows the
+reference simulation's rows: row ``k`` holds the state at ``t_k`` and the command the
+controller computed from it.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from components.parameters.hydraulics import DRIVE_NAMES
+
+from .master import CosimError, Execution
+from .results import RunResult
+from .scenarios import get_scenario
+from .ssp import check_system, read_system, replace_fmu
+from .system import run_parameters
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_SSP = ROOT / "build" / "BackhoeSystem.ssp"
+
+RECORDED = {
+    **{c: ["q_s"] for c in DRIVE_NAMES},
+    "traj": ["x_ref", "v_ref", "a_ref"],
+    "arm": [f"x_{c}" for c in DRIVE_NAMES] + [f"v_{c}" for c in DRIVE_NAMES]
+    + ["tool_x", "tool_y"],
+    "dipper": ["p_a", "p_b", "f", "x_v", "q_s"],
+    "hpu": ["p_s", "swash"],
+    "ctrl": [f"u_{c}" for c in DRIVE_NAMES],
+    "load": ["f_x", "f_y"],
+}
+
+
+def ensure_built(ssp: Path | None = None) -> Path:
+    """The SSP to use; with the default path, build the FMUs first if missing or stale."""
+    if ssp is not None:
+        return Path(ssp)
+    import sys
+
+    sys.path.insert(0, str(ROOT))
+    import build
+
+    return build.build_all(DEFAULT_SSP.parent, quiet=True)["ssp"]
+
+
+class Recorder:
+    """Observer/manipulator pair filling a RunResult with one row per controller sample."""
+
+    def __init__(self, result: RunResult):
+        self.r = result
+        self.k = 0
+        self.pending: dict | None = None
+
+    def before(self, ex: Execution, t: float) -> None:  # manipulator: state at t_k
+        self.pending = self._state(ex, t)
+
+    def after(self, ex: Execution) -> None:  # observer: the command computed at t_k
+        row = self.pending
+        row["u"] = [ex.output("ctrl", f"u_{c}") for c in DRIVE_NAMES]
+        self.r.put(self.k, **row)
+        self.k += 1
+
+    def final(self, ex: Execution) -> None:
+        row = self._state(ex, ex.time)
+        row["u"] = [ex.output("ctrl", f"u_{c}") for c in DRIVE_NAMES]
+        self.r.put(self.k, **row)
+
+    @staticmethod
+    def _state(ex: Execution, t: float) -> dict:
+        o = ex.output
+        return dict(
+            t=t, x_ref=o("traj", "x_ref"), v_ref=o("traj", "v_ref"), a_ref=o("traj", "a_ref"),
+            x=[o("arm", f"x_{c}") for c in DRIVE_NAMES],
+            v=[o("arm", f"v_{c}") for c in DRIVE_NAMES],
+            p_a=o("dipper", "p_a"), p_b=o("dipper", "p_b"), p_s=o("hpu", "p_s"),
+            x_v=o("dipper", "x_v"), f_dipper=o("dipper", "f"),
+            q_supply=sum(o(c, "q_s") for c in DRIVE_NAMES), swash=o("hpu", "swash"),
+            tool=[o("arm", "tool_x"), o("arm", "tool_y")],
+            f_tool=[o("load", "f_x"), o("load", "f_y")])
+
+
+def run_cosim(scenario: str, controller: str, duration: float | None = None,
+              ssp: str | Path | None = None, replace: dict[str, str] | None = None,
+              coupling: str = "gauss-seidel", step_size: float = 1e-3) -> RunResult:
+    """Run one scenario x controller through the FMUs; never raises for a failed run.
+
+    A failure mid-run (an FMU error or crash) stops the run: the rows recorded so far are kept
+    and ``result.error`` names the instance, the time and the FMU's log.
+    """
+    wall0 = time.perf_counter()
+    sc = get_scenario(scenario)
+    duration = sc.duration if duration is None else float(duration)
+    system = read_system(ensure_built(Path(ssp) if ssp else None))
+    for inst, path in (replace or {}).items():
+        system = replace_fmu(system, inst, path)
+    fmus = check_system(system)
+    n = int(round(duration / step_size))
+    result = RunResult.empty(scenario, controller, "cosim", n + 1)
+    ex = Execution(system, fmus, step_size=step_size, coupling=coupling,
+                   parameters=run_parameters(scenario, controller), outputs=RECORDED)
+    rec = Recorder(result)
+    ex.manipulators.append(rec.before)
+    ex.observers.append(rec.after)
+    error = None
+    try:
+        ex.setup()
+        ex.initialize()
+        for _ in range(n):
+            ex.do_step()
+        rec.final(ex)
+    except CosimError as exc:
+        error = f"cosim {scenario}/{controller}: {exc}"
+        result.truncate(rec.k)
+    finally:
+        ex.terminate()
+    result.info.update(coupling=coupling, fmu_call_time_s=ex.fmu_call_time(),
+                       init_log=ex.init_log)
+    result.finish(wall_time=time.perf_counter() - wall0, error=error)
+    return result
