@@ -2,15 +2,19 @@
 
 Examples
 --------
-Run the 9 thesis runs (3 scenarios x 3 controllers) on all cores, write time series, plots and
-``summary.json`` to ``results/`` and print the table beside Table 8.1::
+Run the 9 thesis runs (3 scenarios x 3 controllers) through the FMUs on all cores (building
+the FMUs first when missing or stale), write time series, plots and ``summary.json`` to
+``results/`` and print the table beside Table 8.1::
 
-    python -m cosim campaign --engine reference --out results
+    python -m cosim campaign --out results
+    python -m cosim campaign --engine reference --out results   # the monolithic yardstick
 
 One run, or a subset::
 
     python -m cosim run --scenario progressive --controller vff-pi-hp --out results
     python -m cosim campaign --scenario abrupt --controller p --controller 3smc
+    python -m cosim run --scenario progressive --controller p --replace load=my_chain.fmu
+    python -m cosim bench --out results                          # real-time factors
 """
 
 from __future__ import annotations
@@ -56,6 +60,12 @@ def _parser() -> argparse.ArgumentParser:
     common(r)
     r.add_argument("--scenario", required=True, choices=list(SCENARIOS))
     r.add_argument("--controller", required=True, choices=CONTROLLERS)
+
+    b = sub.add_parser("bench", help="real-time factors of co-simulation and reference")
+    b.add_argument("--out", type=Path, default=Path("results"), help="folder for bench.json")
+    b.add_argument("--duration", type=float, default=None,
+                   help="simulated time in s (default: the 20 s scenario)")
+    b.add_argument("--ssp", type=Path, default=None, help="system file (default: build/...)")
     return p
 
 
@@ -64,6 +74,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.duration is not None and not args.duration > 0:
         print(f"error: --duration must be > 0 s, got {args.duration}", file=sys.stderr)
         return 2
+    if args.command == "bench":
+        from .bench import format_bench, run_bench
+
+        doc = run_bench(args.out, duration=args.duration,
+                        ssp=str(args.ssp) if args.ssp else None)
+        print(format_bench(doc))
+        print(f"\nwritten {(args.out / 'bench.json').resolve()}")
+        return 0
     options = {}
     if args.engine == "cosim":
         replace = {}

@@ -85,11 +85,14 @@ class Recorder:
 
 def run_cosim(scenario: str, controller: str, duration: float | None = None,
               ssp: str | Path | None = None, replace: dict[str, str] | None = None,
-              coupling: str = "gauss-seidel", step_size: float = 1e-3) -> RunResult:
+              coupling: str = "gauss-seidel", step_size: float = 1e-3,
+              events=()) -> RunResult:
     """Run one scenario x controller through the FMUs; never raises for a failed run.
 
-    A failure mid-run (an FMU error or crash) stops the run: the rows recorded so far are kept
-    and ``result.error`` names the instance, the time and the FMU's log.
+    ``events`` are manipulators ``f(execution, t)`` called before every step (timed scenario
+    events: parameter changes, input overrides). A failure mid-run (an FMU error or crash)
+    stops the run: the rows recorded so far are kept and ``result.error`` names the instance,
+    the time and the FMU's log.
     """
     wall0 = time.perf_counter()
     sc = get_scenario(scenario)
@@ -104,6 +107,7 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
                    parameters=run_parameters(scenario, controller), outputs=RECORDED)
     rec = Recorder(result)
     ex.manipulators.append(rec.before)
+    ex.manipulators.extend(events)
     ex.observers.append(rec.after)
     error = None
     try:
