@@ -86,7 +86,7 @@ class Recorder:
 def run_cosim(scenario: str, controller: str, duration: float | None = None,
               ssp: str | Path | None = None, replace: dict[str, str] | None = None,
               coupling: str = "gauss-seidel", step_size: float = 1e-3,
-              events=()) -> RunResult:
+              events=(), order=None) -> RunResult:
     """Run one scenario x controller through the FMUs; never raises for a failed run.
 
     ``events`` are manipulators ``f(execution, t)`` called before every step (timed scenario
@@ -103,7 +103,7 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
     fmus = check_system(system)
     n = int(round(duration / step_size))
     result = RunResult.empty(scenario, controller, "cosim", n + 1)
-    ex = Execution(system, fmus, step_size=step_size, coupling=coupling,
+    ex = Execution(system, fmus, step_size=step_size, coupling=coupling, order=order,
                    parameters=run_parameters(scenario, controller), outputs=RECORDED)
     rec = Recorder(result)
     ex.manipulators.append(rec.before)

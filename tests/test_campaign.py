@@ -1,14 +1,18 @@
-"""The thesis campaign on the monolithic reference: 9 full runs, the conclusion of Chapter 8.
+"""The thesis campaign: 9 full runs on the monolithic reference and through the FMUs.
 
-Slow (about 7 minutes on 2 cores): marked ``slow``; CI runs it.
+The conclusion of Chapter 8 must hold on both, each reference RMS within a factor of 3 of
+Table 8.1, and the co-simulation must agree with the reference run by run. Slow (about 9
+minutes on 2 cores): marked ``slow``; CI runs it.
 """
 
 import math
 
+import numpy as np
 import pytest
 
 from components.metrics import THESIS_TABLE_8_1
 from cosim.campaign import format_table, run_campaign
+from cosim.results import RunResult
 from cosim.scenarios import CONTROLLERS, SCENARIOS
 
 
@@ -16,6 +20,14 @@ from cosim.scenarios import CONTROLLERS, SCENARIOS
 def campaign(tmp_path_factory):
     out = tmp_path_factory.mktemp("campaign")
     rows = run_campaign("reference", out=out, progress=False)
+    print("\n" + format_table(rows))
+    return {(r["scenario"], r["controller"]): r for r in rows}, out
+
+
+@pytest.fixture(scope="module")
+def cosim_campaign(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cosim_campaign")
+    rows = run_campaign("cosim", out=out, progress=False)
     print("\n" + format_table(rows))
     return {(r["scenario"], r["controller"]): r for r in rows}, out
 
@@ -50,3 +62,46 @@ def test_each_rms_within_factor_3_of_table_8_1(campaign):
     for key, r in rows.items():
         ratio = r["rms_error_m"] / THESIS_TABLE_8_1[key].rms
         assert 1 / 3 < ratio < 3, (key, ratio)
+
+
+RUNS = [(s, c) for s in SCENARIOS for c in CONTROLLERS]
+# Runs whose dipper position differs from the reference by more than 0.05 mm RMS (measured,
+# see the issue note): the 3SMC switching law amplifies tiny differences into a different
+# switching sequence (0.4-0.66 mm), and around the pallet lift-off the explicit load/arm
+# coupling changes the leash transient (abrupt: P 0.26 mm, VFF-PI-HP 0.061 mm). strict: a run
+# that starts to agree makes the test fail, so this list must be kept true.
+POSITION_DEVIATES = {("acceleration", "3smc"), ("progressive", "3smc"), ("abrupt", "3smc"),
+                     ("abrupt", "p"), ("abrupt", "vff-pi-hp")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key", RUNS, ids=[f"{s}-{c}" for s, c in RUNS])
+def test_cosim_rms_error_within_5_percent_of_the_reference(campaign, cosim_campaign, key):
+    ref_rows, _ = campaign
+    co_rows, _ = cosim_campaign
+    assert co_rows[key]["error"] is None, co_rows[key]["error"]
+    assert co_rows[key]["rms_error_m"] == pytest.approx(ref_rows[key]["rms_error_m"], rel=0.05)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key", [
+    pytest.param(k, marks=pytest.mark.xfail(strict=True, reason="measured deviation, see list"))
+    if k in POSITION_DEVIATES else k for k in RUNS], ids=[f"{s}-{c}" for s, c in RUNS])
+def test_cosim_position_within_0_05_mm_rms_of_the_reference(campaign, cosim_campaign, key):
+    _, ref_out = campaign
+    _, co_out = cosim_campaign
+    s, c = key
+    ref = RunResult.read_csv(ref_out / f"{s}_{c}.csv")
+    co = RunResult.read_csv(co_out / f"{s}_{c}.csv")
+    assert co.n == ref.n
+    diff = co.x_dipper - ref.x_dipper
+    assert np.sqrt(np.mean(diff ** 2)) <= 0.05e-3
+
+
+@pytest.mark.slow
+def test_thesis_conclusion_holds_in_the_cosimulation(cosim_campaign):
+    rows, _ = cosim_campaign
+    for s in SCENARIOS:
+        rms = {c: rows[(s, c)]["rms_error_m"] for c in CONTROLLERS}
+        assert rms["vff-pi-hp"] < rms["3smc"] < rms["p"], (s, rms)
+        assert rms["p"] > 10.0 * rms["3smc"], (s, rms)
