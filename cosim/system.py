@@ -97,7 +97,8 @@ def connections() -> list[Connection]:
             Connection(f"arm.x_{d}", f"ctrl.x_{d}"),
         ]
     c += [Connection(f"arm.{v}", f"load.{v}") for v in ("tool_x", "tool_y", "tool_vx", "tool_vy")]
-    c += [Connection("load.f_x", "arm.f_tool_x"), Connection("load.f_y", "arm.f_tool_y"),
+    c += [Connection("load.f_mean_x", "arm.f_tool_x"),
+          Connection("load.f_mean_y", "arm.f_tool_y"),
           Connection("traj.x_ref", "ctrl.x_ref"), Connection("traj.v_ref", "ctrl.v_ref"),
           Connection("dipper.p_a", "ctrl.p_a"), Connection("dipper.p_b", "ctrl.p_b"),
           Connection("hpu.p_s", "ctrl.p_s")]

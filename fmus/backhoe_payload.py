@@ -4,6 +4,8 @@ Parameter ``kind``: ``none``, ``chain`` (progressive load, section 5.1.2) or ``p
 disturbance, section 5.1.3). The force depends directly on the tool position (chain) and on the
 tool position and velocity (pallet leash), so it is computed whenever it is read; the pallet's
 own dynamics advance in ``doStep`` with the tool moving at its input velocity over the step.
+``f_mean_*`` is the mean force over the last step (the impulse the mechanism receives over the
+step, divided by the step): the quantity a master should hold on the mechanics' input.
 """
 
 from __future__ import annotations
@@ -25,8 +27,10 @@ class Payload(BackhoeSlave):
     description = ("External load on the backhoe tool point: none, a heavy chain lifted "
                    "progressively, or a 250 kg pallet on a leash (thesis section 5.1)")
 
-    output_dependencies = {"f_x": (), "f_y": ("tool_y", "tool_vy")}
-    initial_dependencies = {"f_x": (), "f_y": ("tool_y", "tool_vy")}
+    output_dependencies = {"f_x": (), "f_y": ("tool_y", "tool_vy"), "f_mean_x": (),
+                           "f_mean_y": ()}
+    initial_dependencies = {"f_x": (), "f_y": ("tool_y", "tool_vy"), "f_mean_x": (),
+                            "f_mean_y": ("tool_y", "tool_vy")}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -35,6 +39,8 @@ class Payload(BackhoeSlave):
             setattr(self, n, 0.0)
         self.f_x = 0.0
         self.f_y = 0.0
+        self.f_mean_x = 0.0
+        self.f_mean_y = 0.0
         self.model = None
         self.add_string_parameter("kind", "load: none, chain or pallet")
         self.add_real("tool_x", C.input, "m", "tool point x in the base frame")
@@ -43,6 +49,10 @@ class Payload(BackhoeSlave):
         self.add_real("tool_vy", C.input, "m/s", "tool point velocity y")
         self.add_real("f_x", C.output, "N", "load force on the tool point, x (base frame)")
         self.add_real("f_y", C.output, "N", "load force on the tool point, y (base frame)")
+        self.add_real("f_mean_x", C.output, "N",
+                      "mean load force over the last step, x (impulse / step size)")
+        self.add_real("f_mean_y", C.output, "N",
+                      "mean load force over the last step, y (impulse / step size)")
         self._out_vrs = {v.value_reference for v in self.vars.values() if v.name in ("f_x", "f_y")}
 
     def _force(self) -> tuple[float, float]:
@@ -63,9 +73,19 @@ class Payload(BackhoeSlave):
         choice("kind", self.kind, KINDS)
         self.model = make_load(self.kind)
         self.f_x, self.f_y = self._force()
+        self.f_mean_x, self.f_mean_y = self.f_x, self.f_y
 
     def step(self, t: float, h: float) -> None:
-        self.model.step(h, self.tool_x, self.tool_y, self.tool_vx, self.tool_vy)
+        """Advance the load; the mean force is the trapezoid of the forces at the start and at
+        the end of the step, the tool moving on with its input velocity (the impulse the
+        mechanism receives)."""
+        m = self.model
+        f0 = m.force(self.tool_x, self.tool_y, self.tool_vx, self.tool_vy)
+        m.step(h, self.tool_x, self.tool_y, self.tool_vx, self.tool_vy)
+        f1 = m.force(self.tool_x + self.tool_vx * h, self.tool_y + self.tool_vy * h,
+                     self.tool_vx, self.tool_vy)
+        self.f_mean_x = 0.5 * (f0[0] + f1[0])
+        self.f_mean_y = 0.5 * (f0[1] + f1[1])
         self.f_x, self.f_y = self._force()
 
     def model_state(self):

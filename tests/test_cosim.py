@@ -114,7 +114,7 @@ def test_replacement_that_breaks_the_interface_is_rejected(built):
         replace_fmu(system, "load", built["Trajectory"])
     msg = str(info.value)
     assert "does not honour the interface" in msg
-    assert "parameter kind not in" in msg and "has no variable 'f_y'" in msg
+    assert "parameter kind not in" in msg and "has no variable 'f_mean_y'" in msg
     with pytest.raises(SystemDescriptionError, match="no component 'lod'"):
         replace_fmu(system, "lod", built["Payload"])
 

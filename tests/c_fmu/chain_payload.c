@@ -10,7 +10,7 @@
 #include "fmi2Functions.h"
 
 enum { VR_KIND = 0, VR_TX = 1, VR_TY = 2, VR_TVX = 3, VR_TVY = 4, VR_FX = 5, VR_FY = 6,
-       VR_DENSITY = 7, VR_LENGTH = 8, VR_GROUND = 9, NVR = 10 };
+       VR_DENSITY = 7, VR_LENGTH = 8, VR_GROUND = 9, VR_FMX = 10, VR_FMY = 11, NVR = 12 };
 
 typedef struct {
     double r[NVR];
@@ -24,12 +24,16 @@ static void logmsg(Chain *c, fmi2Status s, const char *msg) {
                                               s == fmi2OK ? "logAll" : "logStatusError", msg);
 }
 
-static void compute(Chain *c) {
-    double l = c->r[VR_TY] - c->r[VR_GROUND];
+static double chain_fy(const Chain *c, double tool_y) {
+    double l = tool_y - c->r[VR_GROUND];
     if (l < 0.0) l = 0.0;
     if (l > c->r[VR_LENGTH]) l = c->r[VR_LENGTH];
+    return -c->r[VR_DENSITY] * 9.81 * l;
+}
+
+static void compute(Chain *c) {
     c->r[VR_FX] = 0.0;
-    c->r[VR_FY] = -c->r[VR_DENSITY] * 9.81 * l;
+    c->r[VR_FY] = chain_fy(c, c->r[VR_TY]);
 }
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -52,6 +56,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     c->r[VR_LENGTH] = 3.5;
     c->r[VR_GROUND] = -1.0;
     compute(c);
+    c->r[VR_FMY] = c->r[VR_FY];
     return c;
 }
 
@@ -71,6 +76,8 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
         return fmi2Error;
     }
     compute(ch);
+    ch->r[VR_FMX] = 0.0;
+    ch->r[VR_FMY] = ch->r[VR_FY];
     return fmi2OK;
 }
 fmi2Status fmi2Terminate(fmi2Component c) { (void)c; return fmi2OK; }
@@ -90,7 +97,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                        const fmi2Real v[]) {
     Chain *ch = (Chain *)c;
     for (size_t i = 0; i < n; i++) {
-        if (vr[i] < VR_TX || vr[i] == VR_FX || vr[i] == VR_FY || vr[i] >= NVR) return fmi2Error;
+        if (vr[i] < VR_TX || vr[i] == VR_FX || vr[i] == VR_FY || vr[i] >= VR_FMX) return fmi2Error;
         if (!isfinite(v[i])) { logmsg(ch, fmi2Error, "non-finite input"); return fmi2Error; }
         ch->r[vr[i]] = v[i];
     }
@@ -129,6 +136,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean d) {
     (void)t; (void)d;
     Chain *ch = (Chain *)c;
     if (!(h > 0.0)) { logmsg(ch, fmi2Error, "step size must be > 0"); return fmi2Error; }
+    /* mean force over the step: trapezoid of the start and the end (tool moving on at its
+     * input velocity), the impulse the mechanism receives divided by the step */
+    ch->r[VR_FMX] = 0.0;
+    ch->r[VR_FMY] = 0.5 * (chain_fy(ch, ch->r[VR_TY])
+                           + chain_fy(ch, ch->r[VR_TY] + ch->r[VR_TVY] * h));
     compute(ch);
     return fmi2OK;
 }

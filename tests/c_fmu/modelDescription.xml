@@ -19,15 +19,21 @@
     <ScalarVariable name="density" valueReference="7" causality="parameter" variability="fixed" description="chain mass per length"><Real start="30"/></ScalarVariable>
     <ScalarVariable name="length" valueReference="8" causality="parameter" variability="fixed" description="chain length"><Real unit="m" start="3.5"/></ScalarVariable>
     <ScalarVariable name="ground_y" valueReference="9" causality="parameter" variability="fixed" description="ground height"><Real unit="m" start="-1"/></ScalarVariable>
+    <ScalarVariable name="f_mean_x" valueReference="10" causality="output" initial="calculated" description="mean load force over the last step, x"><Real unit="N"/></ScalarVariable>
+    <ScalarVariable name="f_mean_y" valueReference="11" causality="output" initial="calculated" description="mean load force over the last step, y"><Real unit="N"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>
       <Unknown index="6" dependencies=""/>
       <Unknown index="7" dependencies="3"/>
+      <Unknown index="11" dependencies=""/>
+      <Unknown index="12" dependencies=""/>
     </Outputs>
     <InitialUnknowns>
       <Unknown index="6" dependencies=""/>
       <Unknown index="7" dependencies="3"/>
+      <Unknown index="11" dependencies=""/>
+      <Unknown index="12" dependencies="3"/>
     </InitialUnknowns>
   </ModelStructure>
 </fmiModelDescription>
