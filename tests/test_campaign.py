@@ -66,12 +66,14 @@ def test_each_rms_within_factor_3_of_table_8_1(campaign):
 
 RUNS = [(s, c) for s in SCENARIOS for c in CONTROLLERS]
 # Runs whose dipper position differs from the reference by more than 0.05 mm RMS (measured,
-# see the issue note): the 3SMC switching law amplifies tiny differences into a different
-# switching sequence (0.4-0.66 mm), and around the pallet lift-off the explicit load/arm
-# coupling changes the leash transient (abrupt: P 0.26 mm, VFF-PI-HP 0.061 mm). strict: a run
-# that starts to agree makes the test fail, so this list must be kept true.
+# see the README): the 3SMC switching law turns tiny differences into another switching
+# sequence - the reference itself moves by 0.46 mm RMS when its tolerances are tightened 10x
+# (acceleration/3SMC) - and the P controller's slow, friction-limited approach after the
+# pallet has been set down (abrupt/P, 0.17 mm; the reference itself moves by up to 0.27 mm
+# there under 10x tighter tolerances). strict: a run that starts to agree makes the test fail,
+# so this list must be kept true.
 POSITION_DEVIATES = {("acceleration", "3smc"), ("progressive", "3smc"), ("abrupt", "3smc"),
-                     ("abrupt", "p"), ("abrupt", "vff-pi-hp")}
+                     ("abrupt", "p")}
 
 
 @pytest.mark.slow
