@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputRangeError, ParameterError
+from .errors import InputRangeError, ParameterError, finite
 from .parameters.control import CommonControlParams, PParams, SmcParams, VffPiHpParams
 
 #: Cylinder indices.
@@ -76,13 +76,7 @@ def _sign(x: float, tol: float = 0.0) -> float:
 
 
 def _finite(name: str, value: Any, unit: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputRangeError(f"{name} = {value!r} {unit} is not a real number") from None
-    if not math.isfinite(v):
-        raise InputRangeError(f"{name} = {v!r} {unit} must be finite")
-    return v
+    return finite(value, name, unit)
 
 
 def _four(name: str, values: Any) -> list[float]:

@@ -53,7 +53,7 @@ from collections import deque
 
 import numpy as np
 
-from .errors import InputRangeError
+from .errors import InputRangeError, finite
 from .fluid import BulkModulus
 from .parameters.hydraulics import DriveParams, drive_params
 from .valve import (
@@ -70,13 +70,7 @@ DEFAULT_H_MAX = 0.25e-3
 
 
 def _finite(name: str, what: str, value: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputRangeError(f"drive {name}: {what} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise InputRangeError(f"drive {name}: {what} must be finite, got {v!r}")
-    return v
+    return finite(value, f"drive {name}: {what}")
 
 
 class ValveCylinder:

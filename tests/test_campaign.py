@@ -44,9 +44,7 @@ def test_all_nine_runs_finish_without_nan(campaign):
     assert (out / "summary.json").exists()
 
 
-@pytest.mark.slow
-def test_thesis_conclusion_holds(campaign):
-    rows, _ = campaign
+def assert_thesis_conclusion(rows):
     for s in SCENARIOS:
         rms = {c: rows[(s, c)]["rms_error_m"] for c in CONTROLLERS}
         # VFF-PI-HP best, 3SMC second, P worst by an order of magnitude
@@ -54,6 +52,11 @@ def test_thesis_conclusion_holds(campaign):
         assert rms["p"] > 10.0 * rms["3smc"], (s, rms)
         # 3SMC is "close behind": nearer to VFF-PI-HP than to P (on a log scale)
         assert math.log(rms["3smc"] / rms["vff-pi-hp"]) < math.log(rms["p"] / rms["3smc"])
+
+
+@pytest.mark.slow
+def test_thesis_conclusion_holds(campaign):
+    assert_thesis_conclusion(campaign[0])
 
 
 @pytest.mark.slow
@@ -109,8 +112,4 @@ def test_cosim_position_within_0_05_mm_rms_of_the_reference(campaign, cosim_camp
 
 @pytest.mark.slow
 def test_thesis_conclusion_holds_in_the_cosimulation(cosim_campaign):
-    rows, _ = cosim_campaign
-    for s in SCENARIOS:
-        rms = {c: rows[(s, c)]["rms_error_m"] for c in CONTROLLERS}
-        assert rms["vff-pi-hp"] < rms["3smc"] < rms["p"], (s, rms)
-        assert rms["p"] > 10.0 * rms["3smc"], (s, rms)
+    assert_thesis_conclusion(cosim_campaign[0])
