@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import time as _time
 from collections.abc import Callable, Sequence
+from ctypes import c_double, c_uint
 from dataclasses import dataclass, field
 
 from fmpy import extract
@@ -83,6 +84,11 @@ class Slave:
     out_index: dict[str, int] = field(default_factory=dict)
     outputs: list[float] = field(default_factory=list)
     call_time: float = 0.0
+    # preallocated ctypes buffers for the per-step transfers (one setReal/getReal per step)
+    c_in_vrs: object = None
+    c_in_vals: object = None
+    c_out_vrs: object = None
+    c_out_vals: object = None
 
     def log_tail(self, n: int = 5) -> str:
         return " | ".join(f"[{s}] {m}" for s, m in self.messages[-n:]) or "(no log message)"
@@ -171,6 +177,11 @@ class Execution:
             dst.in_vrs.append(dst.spec.variables[c.end_connector].value_reference)
             dst.in_src.append((c.start_element,
                                self.slaves[c.start_element].out_index[c.start_connector]))
+        for s in self.slaves.values():
+            s.c_in_vrs = (c_uint * len(s.in_vrs))(*s.in_vrs)
+            s.c_in_vals = (c_double * len(s.in_vrs))()
+            s.c_out_vrs = (c_uint * len(s.out_vrs))(*s.out_vrs)
+            s.c_out_vals = (c_double * len(s.out_vrs))()
 
     def _callbacks_for(self, slave: Slave):
         def log(_env, _instance, status, _category, message):
@@ -281,25 +292,53 @@ class Execution:
         t, h = self.time, self.h
         for m in self.manipulators:
             m(self, t)
+        slaves = [self.slaves[name] for name in self.order]
         if self.coupling == "jacobi":
-            for name in self.order:
-                self._set_inputs(self.slaves[name])
-            for name in self.order:
-                s = self.slaves[name]
-                self._call(s, s.fmu.doStep, currentCommunicationPoint=t,
-                           communicationStepSize=h)
-            for name in self.order:
-                self._read(self.slaves[name])
+            for s in slaves:
+                self._fast(s, self._put, s)
+            for s in slaves:
+                self._fast(s, s.fmu.fmi2DoStep, s.fmu.component, t, h, 1)
+            for s in slaves:
+                self._fast(s, self._fetch, s)
         else:
-            for name in self.order:
-                s = self.slaves[name]
-                self._set_inputs(s)
-                self._call(s, s.fmu.doStep, currentCommunicationPoint=t,
-                           communicationStepSize=h)
-                self._read(s)
+            for s in slaves:
+                self._fast(s, self._transfer_step_fetch, s, t, h)
         self.n += 1
         for o in self.observers:
             o(self)
+
+    # hot path: preallocated ctypes buffers and fmpy's checked raw FMI functions
+    def _put(self, s: Slave) -> None:
+        n = len(s.in_vrs)
+        if n:
+            buf, sl = s.c_in_vals, self.slaves
+            for i, (src, idx) in enumerate(s.in_src):
+                buf[i] = sl[src].outputs[idx]
+            s.fmu.fmi2SetReal(s.fmu.component, s.c_in_vrs, n, buf)
+
+    def _fetch(self, s: Slave) -> None:
+        n = len(s.out_vrs)
+        if n:
+            s.fmu.fmi2GetReal(s.fmu.component, s.c_out_vrs, n, s.c_out_vals)
+            s.outputs = s.c_out_vals[:]
+
+    def _transfer_step_fetch(self, s: Slave, t: float, h: float) -> None:
+        self._put(s)
+        s.fmu.fmi2DoStep(s.fmu.component, t, h, 1)
+        self._fetch(s)
+
+    def _fast(self, s: Slave, fn, *args) -> None:
+        t0 = _time.perf_counter()
+        try:
+            fn(*args)
+        except FMICallException as exc:
+            raise CosimError(f"{s.name} failed at t = {self.time:.6g} s: {exc}; FMU log: "
+                             f"{s.log_tail()}", s.name, self.time) from None
+        except OSError as exc:  # an access violation inside the FMU surfaces as OSError
+            raise CosimError(f"{s.name} crashed at t = {self.time:.6g} s: {exc}; FMU log: "
+                             f"{s.log_tail()}", s.name, self.time) from None
+        finally:
+            s.call_time += _time.perf_counter() - t0
 
     def _call(self, s: Slave, fn, *args, **kwargs):
         t0 = _time.perf_counter()
@@ -337,6 +376,14 @@ class Execution:
                 s.fmu.freeInstance()
             except Exception:  # noqa: BLE001 - teardown of a failed run must not mask it
                 pass
+        # unload the FMU libraries while the interpreter is alive (left to process exit,
+        # pythonfmu 0.7's native teardown was seen to corrupt the heap now and then)
+        for s in self.slaves.values():
+            if not any(st == "fatal" for st, _ in s.messages):
+                try:
+                    s.fmu.freeLibrary()
+                except Exception:  # noqa: BLE001
+                    pass
 
     def fmu_call_time(self) -> float:
         """Wall time spent inside FMU calls so far (s)."""

@@ -63,5 +63,7 @@ class Fmu:
             self.fmu.terminate()
         finally:
             self.fmu.freeInstance()
+            # unload while Python is alive (pythonfmu's static destructors, see cosim.master)
+            self.fmu.freeLibrary()
 
 
