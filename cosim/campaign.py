@@ -8,6 +8,7 @@ summary row, and the other runs go on - also when a worker process dies.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -93,7 +94,10 @@ def run_campaign(engine: str, scenarios=None, controllers=None, out: str | Path 
         pending = list(todo)
         todo = []
         try:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            # fresh interpreters (spawn): no state of this process - loaded FMU libraries,
+            # BLAS threads - is inherited by the workers
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
                 futures = {pool.submit(run_and_write, engine, s, c, str(out), duration,
                                        options): (s, c)
                            for s, c in pending}
