@@ -23,6 +23,7 @@ import argparse
 import hashlib
 import json
 import shutil
+import subprocess
 import sys
 import tempfile
 import zipfile
@@ -47,6 +48,9 @@ CAPABILITIES = {
     "canSerializeFMUstate": False,
 }
 
+# the same as pythonfmu's command-line flags (its defaults are the other four values above)
+CAPABILITY_FLAGS = ("--handle-state",)
+
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -59,20 +63,13 @@ class BuildError(RuntimeError):
 
 
 def _require():
-    missing = []
-    for mod in ("pythonfmu", "fmpy", "numpy", "scipy"):
-        try:
-            __import__(mod)
-        except ImportError:
-            missing.append(mod)
+    from importlib.util import find_spec
+
+    missing = [m for m in ("pythonfmu", "fmpy", "numpy", "scipy") if find_spec(m) is None]
     if missing:
         raise BuildError(
             f"missing Python package(s): {', '.join(missing)}; install the project first: "
             "pip install -e .")
-    from pythonfmu.builder import FmuBuilder
-
-    if not FmuBuilder.has_binary():
-        raise BuildError("pythonfmu has no FMU binary for this platform")
 
 
 def requirements_text() -> str:
@@ -84,7 +81,7 @@ def requirements_text() -> str:
 
 
 def _inputs_hash(script: Path, requirements: str) -> str:
-    import pythonfmu
+    from importlib.metadata import version
 
     h = hashlib.sha256()
     files = [script, BASE, Path(__file__)] + sorted(COMPONENTS.rglob("*.py"))
@@ -92,16 +89,19 @@ def _inputs_hash(script: Path, requirements: str) -> str:
         h.update(str(f.relative_to(ROOT)).encode())
         h.update(f.read_bytes())
     h.update(requirements.encode())
-    h.update(pythonfmu.__version__.encode())
+    h.update(version("pythonfmu").encode())
     h.update(json.dumps(CAPABILITIES, sort_keys=True).encode())
     return h.hexdigest()
 
 
 def build_fmu(fmu_type: str, script_name: str, out: Path, manifest: dict,
               force: bool = False) -> tuple[Path, bool]:
-    """Build one FMU unless it is up to date; returns (path, rebuilt)."""
-    from pythonfmu.builder import FmuBuilder
+    """Build one FMU unless it is up to date; returns (path, rebuilt).
 
+    pythonfmu's builder runs in a child process (its command line): the host process that
+    builds, e.g. a test session or a campaign, may also run the FMUs, and pythonfmu's Python
+    package imported beside its FMU binaries was seen to corrupt the heap at exit.
+    """
     script = FMUS / script_name
     if not script.exists():
         raise BuildError(f"{fmu_type}: wrapper script {script} not found")
@@ -116,16 +116,15 @@ def build_fmu(fmu_type: str, script_name: str, out: Path, manifest: dict,
         # copy components/ without caches
         shutil.copytree(COMPONENTS, tmp / "components",
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        try:
-            path = FmuBuilder.build_FMU(
-                script, dest=out, project_files=[tmp / "components", BASE,
-                                                 tmp / "requirements.txt"],
-                **CAPABILITIES)
-        except Exception as exc:
-            raise BuildError(f"{fmu_type}: pythonfmu build failed: {exc}") from exc
-    path = Path(path)
-    if path.name != target.name:
-        raise BuildError(f"{fmu_type}: built {path.name}, expected {target.name}")
+        cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(out),
+               *CAPABILITY_FLAGS, str(tmp / "components"), str(BASE),
+               str(tmp / "requirements.txt")]
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=str(tmp))
+        if proc.returncode != 0:
+            raise BuildError(f"{fmu_type}: pythonfmu build failed:\n{proc.stderr.strip()}")
+    path = target
+    if not path.exists():
+        raise BuildError(f"{fmu_type}: pythonfmu did not write {target}")
     problems = validate(path)
     if problems:
         raise BuildError(f"{fmu_type}: fmpy validation failed:\n  " + "\n  ".join(problems))
