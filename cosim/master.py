@@ -295,14 +295,14 @@ class Execution:
         slaves = [self.slaves[name] for name in self.order]
         if self.coupling == "jacobi":
             for s in slaves:
-                self._fast(s, self._put, s)
+                self._call(s, self._put, s)
             for s in slaves:
-                self._fast(s, s.fmu.fmi2DoStep, s.fmu.component, t, h, 1)
+                self._call(s, s.fmu.fmi2DoStep, s.fmu.component, t, h, 1)
             for s in slaves:
-                self._fast(s, self._fetch, s)
+                self._call(s, self._fetch, s)
         else:
             for s in slaves:
-                self._fast(s, self._transfer_step_fetch, s, t, h)
+                self._call(s, self._transfer_step_fetch, s, t, h)
         self.n += 1
         for o in self.observers:
             o(self)
@@ -326,19 +326,6 @@ class Execution:
         self._put(s)
         s.fmu.fmi2DoStep(s.fmu.component, t, h, 1)
         self._fetch(s)
-
-    def _fast(self, s: Slave, fn, *args) -> None:
-        t0 = _time.perf_counter()
-        try:
-            fn(*args)
-        except FMICallException as exc:
-            raise CosimError(f"{s.name} failed at t = {self.time:.6g} s: {exc}; FMU log: "
-                             f"{s.log_tail()}", s.name, self.time) from None
-        except OSError as exc:  # an access violation inside the FMU surfaces as OSError
-            raise CosimError(f"{s.name} crashed at t = {self.time:.6g} s: {exc}; FMU log: "
-                             f"{s.log_tail()}", s.name, self.time) from None
-        finally:
-            s.call_time += _time.perf_counter() - t0
 
     def _call(self, s: Slave, fn, *args, **kwargs):
         t0 = _time.perf_counter()
