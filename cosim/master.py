@@ -205,7 +205,7 @@ class Execution:
             self._set_parameters(s)
         known: set[tuple[str, str]] = set()   # (instance, output) with final values
         exited: set[str] = set()
-        deps = {n: self._init_needs(n) for n in self.slaves}
+        deps = {n: self.fmus[n].init_inputs for n in self.slaves}
         sources = {(c.end_element, c.end_connector): (c.start_element, c.start_connector)
                    for c in self.system.connections}
         while len(exited) < len(self.slaves):
@@ -226,22 +226,11 @@ class Execution:
                 self._transfer_known(s, known)
                 self._call(s, s.fmu.exitInitializationMode)
                 exited.add(n)
-                self._read(s)
+                self._call(s, self._fetch, s)
                 known |= {(n, v) for v in s.out_index}
                 # direct feedthrough outputs of instances that left earlier may change now
                 self._refresh_feedthrough(known)
         self.transfer_all()
-
-    def _init_needs(self, name: str) -> set[str]:
-        """Inputs that must be known before ``name`` leaves initialisation mode."""
-        from fmpy import read_model_description
-
-        md = read_model_description(str(self.fmus[name].path))
-        init = {d.name for u in md.initialUnknowns for d in u.dependencies
-                if d.causality == "input"}
-        feedthrough = {d.name for u in md.outputs for d in u.dependencies
-                       if d.causality == "input"}
-        return init - feedthrough
 
     def _transfer_known(self, s: Slave, known: set) -> None:
         vrs, vals = [], []
@@ -258,7 +247,7 @@ class Execution:
         for s in self.slaves.values():
             if any((s.name, v) in known for v in s.out_index):
                 self._transfer_known(s, known)
-                self._read(s)
+                self._call(s, self._fetch, s)
 
     def _set_parameters(self, s: Slave) -> None:
         for p, value in self.parameters[s.name].items():
@@ -274,18 +263,8 @@ class Execution:
     def transfer_all(self) -> None:
         """Set every connected input from the latest outputs."""
         for s in self.slaves.values():
-            self._set_inputs(s)
-            self._read(s)
-
-    def _set_inputs(self, s: Slave) -> None:
-        if s.in_vrs:
-            sl = self.slaves
-            values = [sl[src].outputs[i] for src, i in s.in_src]
-            self._call(s, s.fmu.setReal, s.in_vrs, values)
-
-    def _read(self, s: Slave) -> None:
-        if s.out_vrs:
-            s.outputs = self._call(s, s.fmu.getReal, s.out_vrs)
+            self._call(s, self._put, s)
+            self._call(s, self._fetch, s)
 
     def do_step(self) -> None:
         """One communication step from ``time`` to ``time + h`` (see the module docstring)."""

@@ -42,6 +42,9 @@ class FmuSpec:
     guid: str
     can_get_set_state: bool
     variables: dict[str, VariableSpec]
+    #: inputs that must be known before the FMU leaves initialisation mode: those its
+    #: InitialUnknowns depend on, less those it feeds through directly in step mode
+    init_inputs: frozenset[str] = frozenset()
 
 
 @dataclass(frozen=True)
@@ -148,8 +151,12 @@ def read_fmu(path: Path, component: str) -> FmuSpec:
     variables = {v.name: VariableSpec(v.name, v.valueReference, v.type, v.causality,
                                       v.variability, v.unit, v.start)
                  for v in md.modelVariables}
+    init = {d.name for u in md.initialUnknowns for d in u.dependencies
+            if d.causality == "input"}
+    feedthrough = {d.name for u in md.outputs for d in u.dependencies if d.causality == "input"}
     return FmuSpec(path, md.coSimulation.modelIdentifier, md.guid,
-                   bool(md.coSimulation.canGetAndSetFMUstate), variables)
+                   bool(md.coSimulation.canGetAndSetFMUstate), variables,
+                   frozenset(init - feedthrough))
 
 
 def check_system(system: SystemSpec) -> dict[str, FmuSpec]:
