@@ -1,0 +1,1 @@
+"""Design-analysis tools on the component models (issue 7)."""
