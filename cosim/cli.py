@@ -15,6 +15,12 @@ One run, or a subset::
     python -m cosim campaign --scenario abrupt --controller p --controller 3smc
     python -m cosim run --scenario progressive --controller p --replace load=my_chain.fmu
     python -m cosim bench --out results                          # real-time factors
+
+Design analyses of Chapters 4-6 (linear model, worst case, Bode/margins, QP plots, workspace),
+with the QP trajectories from an existing campaign folder or from fresh runs::
+
+    python -m cosim analyze --out analysis --results results
+    python -m cosim analyze --out analysis --drive bucket --no-simulate
 """
 
 from __future__ import annotations
@@ -22,6 +28,8 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+
+from components.parameters.hydraulics import DRIVE_NAMES
 
 from .campaign import ENGINES, format_table, run_and_write, run_campaign
 from .scenarios import CONTROLLERS, SCENARIOS
@@ -61,6 +69,28 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--scenario", required=True, choices=list(SCENARIOS))
     r.add_argument("--controller", required=True, choices=CONTROLLERS)
 
+    a = sub.add_parser("analyze", help="linear design analysis, QP plots and workspace")
+    a.add_argument("--out", type=Path, default=Path("analysis"),
+                   help="output folder for the PNG figures and analysis.json "
+                        "(default: %(default)s)")
+    a.add_argument("--drive", choices=DRIVE_NAMES, default="dipper",
+                   help="drive of the linear analysis (default: %(default)s)")
+    a.add_argument("--tool-mass", type=float, default=0.0, metavar="KG",
+                   help="point mass at the tool point in the linear analysis (default: 0)")
+    src = a.add_mutually_exclusive_group()
+    src.add_argument("--results", type=Path, default=None,
+                     help="campaign folder with <scenario>_vff-pi-hp.csv for the QP plots "
+                          "(default: run the three scenarios into OUT/runs)")
+    src.add_argument("--no-simulate", action="store_true",
+                     help="QP limits only, no trajectories")
+    a.add_argument("--engine", choices=ENGINES, default="cosim",
+                   help="engine of the QP runs (default: %(default)s)")
+    a.add_argument("--ssp", type=Path, default=None, help="system file for the cosim runs")
+    a.add_argument("--duration", type=float, default=None,
+                   help="simulated time of each QP run in s (default: the scenario's length)")
+    a.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
+    a.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     b = sub.add_parser("bench", help="real-time factors of co-simulation and reference")
     b.add_argument("--out", type=Path, default=Path("results"), help="folder for bench.json")
     b.add_argument("--duration", type=float, default=None,
@@ -69,8 +99,33 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _analyze(args) -> int:
+    from .analysis.report import format_report, run_analysis
+
+    if not (args.tool_mass >= 0.0 and args.tool_mass < float("inf")):
+        print(f"error: --tool-mass must be >= 0 kg, got {args.tool_mass}", file=sys.stderr)
+        return 2
+    if args.duration is not None and not args.duration > 0:
+        print(f"error: --duration must be > 0 s, got {args.duration}", file=sys.stderr)
+        return 2
+    options = {"ssp": str(args.ssp)} if args.ssp is not None and args.engine == "cosim" else {}
+    try:
+        doc = run_analysis(args.out, args.drive, results=args.results,
+                           simulate=not args.no_simulate, engine=args.engine, jobs=args.jobs,
+                           progress=not args.no_progress, options=options,
+                           tool_mass=args.tool_mass, duration=args.duration)
+    except (FileNotFoundError, RuntimeError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(format_report(doc))
+    print(f"\nfigures and analysis.json in {args.out.resolve()}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.command == "analyze":
+        return _analyze(args)
     if args.duration is not None and not args.duration > 0:
         print(f"error: --duration must be > 0 s, got {args.duration}", file=sys.stderr)
         return 2

@@ -8,10 +8,8 @@ import numpy as np
 import pytest
 
 from components.analysis.linear import (
-    chamber_pressures,
     linear_drive,
     linearise,
-    load_pressure_range,
     operating_point,
     step_comparison,
     worst_case,
@@ -26,22 +24,6 @@ POSTURE = (0.1, 0.5, 0.02, 0.3)   # scenario hold posture, dipper at the worst-c
 @pytest.fixture(scope="module")
 def wc():
     return worst_case("dipper", POSTURE)
-
-
-@pytest.mark.parametrize("positive", [True, False])
-def test_chamber_pressures_meet_load_pressure_and_flow_ratio(positive):
-    p_s, alpha, sigma = 200 * BAR, 0.754, 0.5
-    for p_l in np.linspace(*load_pressure_range(p_s, alpha, sigma, positive), 7)[1:-1]:
-        p_a, p_b = chamber_pressures(p_l, p_s, alpha, sigma, positive)
-        assert p_a - alpha * p_b == pytest.approx(p_l, abs=1e-6 * p_s)
-        metering_in = p_a if positive else p_b        # the chamber fed from supply
-        assert 0.0 <= metering_in <= p_s and min(p_a, p_b) >= 0.0
-        # steady flows: Q_B = -alpha Q_A (no compression), eqs. 4.4/4.5 and 4.10/4.11
-        if positive:
-            q_a, q_b = math.sqrt(p_s - p_a), -sigma * math.sqrt(p_b)
-        else:
-            q_a, q_b = -math.sqrt(p_a), sigma * math.sqrt(p_s - p_b)
-        assert q_b == pytest.approx(-alpha * q_a, rel=1e-9)
 
 
 @pytest.mark.parametrize("x_v", [-30.0, -1.0, 1.0, 30.0])

@@ -113,3 +113,18 @@ def test_cosim_position_within_0_05_mm_rms_of_the_reference(campaign, cosim_camp
 @pytest.mark.slow
 def test_thesis_conclusion_holds_in_the_cosimulation(cosim_campaign):
     assert_thesis_conclusion(cosim_campaign[0])
+
+
+def test_reference_trajectories_lie_inside_the_qp_limits(campaign, tmp_path):
+    """Section 5.3's conclusion: each VFF-PI-HP trajectory stays within the valve and pump
+    limits of the dipper (Figures 5.5-5.7), and the tool path inside the workspace."""
+    from cosim.analysis.report import load_runs, qp_analysis, workspace_analysis
+
+    _, out = campaign
+    runs = load_runs(out)
+    doc = qp_analysis(tmp_path, runs)
+    for scenario, t in doc["trajectories"].items():
+        assert t["fraction_inside"] >= 0.99, (scenario, t)
+        assert t["q_p_max_m3s"] <= doc["envelope"]["q_max"], (scenario, t)
+    ws = workspace_analysis(tmp_path, runs)
+    assert ws["area_m2"] > 0 and (tmp_path / "workspace.png").exists()

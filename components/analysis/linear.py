@@ -45,6 +45,7 @@ from ..mechanics.kinematics import check_strokes, tool_jacobian
 from ..parameters.hydraulics import BAR, DRIVE_NAMES, DriveParams, drive_params
 from ..parameters.mechanics import ArmParams
 from ..valve import opening
+from .qp import chamber_pressures, load_pressure_range, qp_constants
 
 GRAVITY_STIFFNESS_STEP = 1e-4
 """Half-width (m) of the central difference for ``k_g = dG/dx_p``."""
@@ -184,30 +185,6 @@ class LinearDrive:
 
 
 # ------------------------------------------------------------------ building the model
-def chamber_pressures(p_l: float, p_s: float, alpha: float, sigma: float,
-                      positive: bool) -> tuple[float, float]:
-    """Steady chamber pressures ``(P_A, P_B)`` for a load pressure, eqs. 4.8/4.9 and 4.13/4.14.
-
-    ``positive`` selects ``x_v > 0`` (P->A, B->T) or ``x_v < 0`` (P->B, A->T).
-    """
-    a3, s2 = alpha**3, sigma**2
-    if positive:
-        return (a3 * p_s + s2 * p_l) / (a3 + s2), alpha**2 * (p_s - p_l) / (a3 + s2)
-    return s2 * (alpha * p_s + p_l) / (a3 + s2), (s2 * p_s - alpha**2 * p_l) / (a3 + s2)
-
-
-def load_pressure_range(p_s: float, alpha: float, sigma: float,
-                        positive: bool) -> tuple[float, float]:
-    """Load pressures (Pa) for which the orifice flows are real, eqs. 5.12/5.13.
-
-    For ``x_v > 0`` the metering-in chamber A lies in ``[0, P_s]`` (the return chamber B may
-    rise above supply when the load overruns); for ``x_v < 0`` chamber B lies in ``[0, P_s]``.
-    """
-    if positive:
-        return -alpha**3 / sigma**2 * p_s, p_s
-    return -alpha * p_s, sigma**2 / alpha**2 * p_s
-
-
 def arm_load(strokes, index: int, arm: ArmParams | None = None,
              tool_mass: float = 0.0) -> tuple[float, float, float]:
     """``(m_eq, g_eq, k_g)`` of cylinder ``index`` at ``strokes`` (kg, N, N/m).
@@ -282,19 +259,20 @@ def operating_point(drive: str | DriveParams, strokes, x_v: float, *, p_s: float
         raise InputRangeError(
             f"operating point of {params.name}: x_v = {x_v!r} % gives a closed valve (dead band "
             f"{params.valve.dead_band} %); the flow linearisation needs an open spool")
-    cyl, valve = params.cylinder, params.valve
+    cyl = params.cylinder
     m_eq, g_eq, k_g = arm_load(x, index, arm, tool_mass)
     b = (arm or ArmParams()).friction[index].B
     if p_l is None:
         p_l = (g_eq + b * velocity) / cyl.area_a
-    sigma = valve.sigma * valve.gain_b / valve.gain_a
-    lo, hi = load_pressure_range(p_s, cyl.area_ratio, sigma, x_v > 0.0)
+    sigma = qp_constants(params).sigma
+    lo, hi = (p_s * r for r in load_pressure_range(cyl.area_ratio, sigma, x_v > 0.0))
     if not lo < p_l < hi:
         raise InputRangeError(
             f"operating point of {params.name}: load pressure p_l = {p_l / BAR:.2f} bar is "
             f"outside ({lo / BAR:.2f}, {hi / BAR:.2f}) bar, where the valve can meter flow "
             f"for x_v {'>' if x_v > 0 else '<'} 0 (eqs. 5.12/5.13)")
-    p_a, p_b = chamber_pressures(p_l, p_s, cyl.area_ratio, sigma, x_v > 0.0)
+    p_a, p_b = (p_s * float(r) for r in chamber_pressures(p_l / p_s, cyl.area_ratio, sigma,
+                                                          x_v > 0.0))
     if beta is None:
         bm = BulkModulus(params.fluid)
         beta_a, beta_b = bm(p_a), bm(p_b)
@@ -314,11 +292,10 @@ def operating_point(drive: str | DriveParams, strokes, x_v: float, *, p_s: float
 def linearise(op: OperatingPoint, drive: DriveParams | None = None) -> LinearDrive:
     """Coefficients of eqs. 4.15-4.23 at ``op`` (see the module docstring for the readings)."""
     params = drive if drive is not None else drive_params(op.drive)
-    cyl, valve = params.cylinder, params.valve
-    area, alpha = cyl.area_a, cyl.area_ratio
-    ka = valve.k_a * valve.gain_a
-    sigma = valve.sigma * valve.gain_b / valve.gain_a
-    o = opening(op.x_v, valve.dead_band)
+    cyl = params.cylinder
+    k = qp_constants(params)
+    area, alpha, ka, sigma = cyl.area_a, cyl.area_ratio, k.k_a, k.sigma
+    o = opening(op.x_v, k.dead_band)
     dp_a = op.p_s - op.p_a if o > 0.0 else op.p_a          # drop across the A-side land
     dp_b = op.p_b if o > 0.0 else op.p_s - op.p_b          # drop across the B-side land
     if dp_a <= 0.0 or dp_b <= 0.0:

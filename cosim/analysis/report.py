@@ -18,12 +18,18 @@ import math
 from pathlib import Path
 
 from components.analysis.linear import linear_drive, step_comparison, worst_case
+from components.analysis.qp import valve_limits
+from components.analysis.workspace import tool_workspace
 from components.parameters.control import PParams, VffPiHpParams
 from components.parameters.hydraulics import BAR, DRIVE_NAMES, drive_params
 from components.parameters.mechanics import ChainParams, PalletParams
 
+from ..campaign import run_campaign
+from ..results import RunResult
 from ..scenarios import SCENARIOS
 from . import linear as loops
+from .qp import plot_qp, qp_path_from_result
+from .workspace import plot_workspace
 
 THESIS_OPERATING_POINT = {"x_p": 0.5, "beta": 7.62e8, "p_l": -18e5, "x_v": -1.0,
                           "v_a": 7.5e-3, "v_b": 1.7e-3, "source": "eq. 6.9"}
@@ -36,9 +42,8 @@ drives sweep 5-95 % of their stroke."""
 
 
 def posture(drive: str, x_p: float | None = None) -> tuple[float, float, float, float]:
-    """The scenarios' hold posture (boom, extender, bucket) with ``drive`` at ``x_p``."""
-    boom, extender, bucket = SCENARIOS["acceleration"].hold
-    x = [boom, 0.5, extender, bucket]
+    """The scenarios' hold posture (dipper at 0.5 m) with ``drive`` at ``x_p``."""
+    x = list(SCENARIOS["acceleration"].initial_strokes(0.5))
     if x_p is not None:
         x[DRIVE_NAMES.index(drive)] = x_p
     return tuple(x)
@@ -160,6 +165,132 @@ def _fmt_margin(m: dict) -> str:
     gm = "inf" if m["gm_db"] is None else f"{m['gm_db']:6.2f} dB @ {m['w_pc']:5.1f}"
     pm = "inf" if m["pm_deg"] is None else f"{m['pm_deg']:6.1f} deg @ {m['w_gc']:6.3g}"
     return f"{gm}, {pm}{'' if m['stable'] else ' UNSTABLE'}"
+
+
+# ------------------------------------------------------------------ QP and workspace
+QP_CONTROLLER = "vff-pi-hp"
+"""The runs whose trajectories are drawn in the QP plots (the thesis' reference controller)."""
+
+
+def load_runs(results: Path, controller: str = QP_CONTROLLER) -> dict[str, RunResult]:
+    """The campaign CSVs ``<scenario>_<controller>.csv`` of every scenario in ``results``.
+
+    Raises :class:`FileNotFoundError` naming the missing files.
+    """
+    paths = {sc: Path(results) / f"{sc}_{controller}.csv" for sc in SCENARIOS}
+    missing = [str(p) for p in paths.values() if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(
+            f"analyze: no campaign results for the QP plots: {', '.join(missing)} "
+            f"(run 'python -m cosim campaign --controller {controller} --out {results}')")
+    return {sc: RunResult.read_csv(p, sc, controller) for sc, p in paths.items()}
+
+
+def simulate_runs(out: Path, engine: str = "cosim", jobs: int | None = None,
+                  progress: bool = True, options: dict | None = None,
+                  duration: float | None = None) -> dict[str, RunResult]:
+    """Run the three scenarios with the VFF-PI-HP controller into ``out`` and load them."""
+    rows = run_campaign(engine, None, [QP_CONTROLLER], out, jobs=jobs, duration=duration,
+                        progress=progress, options=options or {})
+    failed = [f"{r['scenario']}: {r['error']}" for r in rows if r.get("error")]
+    if failed:
+        raise RuntimeError("analyze: QP runs failed: " + "; ".join(failed))
+    return load_runs(out)
+
+
+def qp_analysis(out: Path, runs: dict[str, RunResult]) -> dict:
+    """Figure 5.4 (the dipper's limits) and Figures 5.5-5.7 (each trajectory) with a check."""
+    env = valve_limits("dipper")
+    figures = [plot_qp(env, out_png=out / "qp_limits.png",
+                       title="Dipper (4WRTE) valve and pump limits (cf. Figure 5.4)")]
+    doc = {"envelope": {
+        "p_s": env.p_s, "q_max": env.q_max,
+        "q_at_zero_load_pos": float(env.valve_flow(0.0, True)),
+        "q_at_zero_load_neg": float(env.valve_flow(0.0, False)),
+        "pl_range_pos": list(env.pressure_range(True)),
+        "pl_range_neg": list(env.pressure_range(False)),
+        "pl_max_power_pos": env.pl_max_power_pos, "pl_max_power_neg": env.pl_max_power_neg,
+        "max_power_pos_w": env.max_power_pos, "max_power_neg_w": env.max_power_neg},
+        "trajectories": {}}
+    for scenario, run in runs.items():
+        path = qp_path_from_result(run)
+        check = path.check(env)
+        steady = ~path.counter_flow
+        figures.append(plot_qp(env, path, out_png=out / f"qp_{scenario}.png",
+                               title=f"{SCENARIOS[scenario].title} (cf. Figures 5.5-5.7)"))
+        doc["trajectories"][scenario] = {
+            "controller": run.controller, "samples": check.n_samples,
+            "fraction_inside": check.fraction_inside, "worst_excess_m3s": check.worst_excess,
+            "fraction_beyond_guideline": check.fraction_beyond_guideline,
+            "fraction_counter_flow": check.fraction_counter_flow,
+            "q_p_max_m3s": float(path.q_p[steady].max()),
+            "q_p_min_m3s": float(path.q_p[steady].min()),
+            "pl_ratio_min": float(path.p_l.min()), "pl_ratio_max": float(path.p_l.max()),
+        }
+    doc["figures"] = [p.name for p in figures]
+    return doc
+
+
+def workspace_analysis(out: Path, runs: dict[str, RunResult] | None = None) -> dict:
+    """Figure 2.6: the tool-point workspace with the scenario posture and the tool path."""
+    ws = tool_workspace()
+    tool_path = None
+    if runs:
+        run = next(iter(runs.values()))
+        tool_path = (run.data["tool"][:run.n, 0], run.data["tool"][:run.n, 1])
+    png = plot_workspace(ws, out / "workspace.png", tool_path=tool_path)
+    return {"x_min": ws.x_min, "x_max": ws.x_max, "y_min": ws.y_min, "y_max": ws.y_max,
+            "reach": ws.reach, "height": ws.height, "depth": ws.depth, "area_m2": ws.area,
+            "samples": int(ws.samples.shape[0]), "figures": [png.name]}
+
+
+def run_analysis(out: Path, drive: str = "dipper", *, results: Path | None = None,
+                 simulate: bool = True, engine: str = "cosim", jobs: int | None = None,
+                 progress: bool = True, options: dict | None = None,
+                 tool_mass: float = 0.0, duration: float | None = None) -> dict:
+    """All analyses into ``out``; returns the document written to ``out/analysis.json``.
+
+    The QP trajectories come from ``results`` (a campaign folder) when given, else from fresh
+    VFF-PI-HP runs of the three scenarios (``simulate``, ``duration`` s each, default the
+    scenario's length) written to ``out/runs``; with neither, the QP section has the limits
+    only.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"linear": linear_analysis(out, drive, tool_mass=tool_mass)}
+    runs = None
+    if results is not None:
+        runs = load_runs(results)
+    elif simulate:
+        runs = simulate_runs(out / "runs", engine, jobs, progress, options, duration)
+    doc["qp"] = qp_analysis(out, runs or {})
+    if runs:
+        doc["qp"]["source"] = str(results if results is not None else out / "runs")
+    doc["workspace"] = workspace_analysis(out, runs)
+    write_json(out / "analysis.json", doc)
+    return doc
+
+
+def format_report(doc: dict) -> str:
+    """Text summary of :func:`run_analysis` for the terminal."""
+    lines = [format_linear(doc["linear"])]
+    qp = doc["qp"]
+    env = qp["envelope"]
+    lines.append(f"QP limits of the dipper (section 5.3): valve flow at P_L = 0 "
+                 f"{env['q_at_zero_load_pos']:.3g} / {env['q_at_zero_load_neg']:.3g} m^3/s, "
+                 f"pump {env['q_max']:.3g} m^3/s; max power {env['max_power_pos_w'] / 1e3:.1f} kW "
+                 f"at P_L/P_s = {env['pl_max_power_pos']:.2f}, "
+                 f"{env['max_power_neg_w'] / 1e3:.1f} kW at {env['pl_max_power_neg']:.2f}")
+    for sc, t in qp["trajectories"].items():
+        lines.append(f"  {sc:12s} inside {100 * t['fraction_inside']:.1f} % of the samples, "
+                     f"P_L/P_s {t['pl_ratio_min']:+.2f}..{t['pl_ratio_max']:+.2f}, Q_p "
+                     f"{t['q_p_min_m3s']:.3g}..{t['q_p_max_m3s']:.3g} m^3/s, beyond 2/3 "
+                     f"{100 * t['fraction_beyond_guideline']:.1f} %")
+    w = doc["workspace"]
+    lines.append(f"Workspace (Figure 2.6): x {w['x_min']:.2f}..{w['x_max']:.2f} m, "
+                 f"y {w['y_min']:.2f}..{w['y_max']:.2f} m, reach {w['reach']:.2f} m, "
+                 f"area {w['area_m2']:.1f} m^2")
+    return "\n".join(lines)
 
 
 def write_json(path: Path, doc: dict) -> Path:
