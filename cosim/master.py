@@ -59,6 +59,8 @@ from .ssp import FmuSpec, SystemSpec
 
 DEFAULT_ORDER = ("ctrl", "traj", "boom", "dipper", "extender", "bucket", "hpu", "load", "arm")
 STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+_WARNING = 1
+"""fmi2Warning: any status above it fails the call."""
 
 
 class CosimError(RuntimeError):
@@ -89,6 +91,8 @@ class Slave:
     c_in_vals: object = None
     c_out_vrs: object = None
     c_out_vals: object = None
+    # the FMU's raw ctypes functions (fmpy configured their argument types) for the hot path
+    raw: dict = field(default_factory=dict)
 
     def log_tail(self, n: int = 5) -> str:
         return " | ".join(f"[{s}] {m}" for s, m in self.messages[-n:]) or "(no log message)"
@@ -182,6 +186,8 @@ class Execution:
             s.c_in_vals = (c_double * len(s.in_vrs))()
             s.c_out_vrs = (c_uint * len(s.out_vrs))(*s.out_vrs)
             s.c_out_vals = (c_double * len(s.out_vrs))()
+            s.raw = {f: getattr(s.fmu.dll, f) for f in ("fmi2SetReal", "fmi2GetReal",
+                                                        "fmi2DoStep")}
 
     def _callbacks_for(self, slave: Slave):
         def log(_env, _instance, status, _category, message):
@@ -276,7 +282,7 @@ class Execution:
             for s in slaves:
                 self._call(s, self._put, s)
             for s in slaves:
-                self._call(s, s.fmu.fmi2DoStep, s.fmu.component, t, h, 1)
+                self._call(s, self._step, s, t, h)
             for s in slaves:
                 self._call(s, self._fetch, s)
         else:
@@ -286,24 +292,35 @@ class Execution:
         for o in self.observers:
             o(self)
 
-    # hot path: preallocated ctypes buffers and fmpy's checked raw FMI functions
+    # hot path: preallocated ctypes buffers and the raw FMI functions; a status above
+    # fmi2Warning raises like fmpy's checked wrappers do
     def _put(self, s: Slave) -> None:
         n = len(s.in_vrs)
         if n:
             buf, sl = s.c_in_vals, self.slaves
             for i, (src, idx) in enumerate(s.in_src):
                 buf[i] = sl[src].outputs[idx]
-            s.fmu.fmi2SetReal(s.fmu.component, s.c_in_vrs, n, buf)
+            status = s.raw["fmi2SetReal"](s.fmu.component, s.c_in_vrs, n, buf)
+            if status > _WARNING:
+                raise FMICallException(function="fmi2SetReal", status=status)
 
     def _fetch(self, s: Slave) -> None:
         n = len(s.out_vrs)
         if n:
-            s.fmu.fmi2GetReal(s.fmu.component, s.c_out_vrs, n, s.c_out_vals)
+            status = s.raw["fmi2GetReal"](s.fmu.component, s.c_out_vrs, n, s.c_out_vals)
+            if status > _WARNING:
+                raise FMICallException(function="fmi2GetReal", status=status)
             s.outputs = s.c_out_vals[:]
+
+    @staticmethod
+    def _step(s: Slave, t: float, h: float) -> None:
+        status = s.raw["fmi2DoStep"](s.fmu.component, t, h, 1)
+        if status > _WARNING:
+            raise FMICallException(function="fmi2DoStep", status=status)
 
     def _transfer_step_fetch(self, s: Slave, t: float, h: float) -> None:
         self._put(s)
-        s.fmu.fmi2DoStep(s.fmu.component, t, h, 1)
+        self._step(s, t, h)
         self._fetch(s)
 
     def _call(self, s: Slave, fn, *args, **kwargs):

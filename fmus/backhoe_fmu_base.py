@@ -99,6 +99,7 @@ class BackhoeSlave(Fmi2Slave):
     rollback_on_bad_output: ClassVar[bool] = True
 
     def __init__(self, **kwargs):
+        self._real_attrs: tuple[dict[int, str], dict[int, str]] | None = None
         super().__init__(**kwargs)
         self._inputs: list[str] = []
         self._outputs: list[str] = []
@@ -121,6 +122,39 @@ class BackhoeSlave(Fmi2Slave):
             self._inputs.append(name)
         elif causality == Fmi2Causality.output:
             self._outputs.append(name)
+
+    def register_variable(self, var, nested: bool = True) -> None:
+        super().register_variable(var, nested)
+        self._real_attrs = None     # rebuilt on the next get_real/set_real
+
+    # pythonfmu's get_real/set_real test each variable's type through an ABC isinstance and
+    # call it through two lambdas; our reals are plain attributes, so a table from value
+    # reference to attribute name does the same in a third of the time. Anything else (an
+    # unknown reference, a non-real variable) goes to pythonfmu's own checks and messages.
+    def _real_tables(self) -> tuple[dict[int, str], dict[int, str]]:
+        tables = self._real_attrs
+        if tables is None:
+            reals = {vr: v for vr, v in self.vars.items()
+                     if isinstance(v, Real) and "." not in v.name}
+            tables = ({vr: v.name for vr, v in reals.items()},
+                      {vr: v.name for vr, v in reals.items() if v.setter is not None})
+            self._real_attrs = tables
+        return tables
+
+    def get_real(self, vrs):
+        table = self._real_tables()[0]
+        try:
+            return [float(getattr(self, table[vr])) for vr in vrs]
+        except KeyError:
+            return super().get_real(vrs)
+
+    def set_real(self, vrs, values):
+        table = self._real_tables()[1]
+        if all(vr in table for vr in vrs):
+            for vr, value in zip(vrs, values, strict=True):
+                setattr(self, table[vr], value)
+        else:
+            super().set_real(vrs, values)
 
     def add_string_parameter(self, name: str, description: str) -> None:
         """Register the string attribute ``name`` as a fixed parameter."""
