@@ -232,7 +232,9 @@ def plot_loops(lin: LinearDrive, out_dir: Path, vff: VffPiHpParams | None = None
                       for k in KHP_SWEEP}, w,
                      f"Plant with high-pass pressure feedback, tau_hp = {vp.tau_hp:g} s "
                      "(cf. Figure 6.5)", out_dir / "bode_pressure_feedback.png", -180.0),
-        _bode_figure({"PI + HP": loops["pi_hp"]}, np.logspace(-2, 3, 1500),
+        _bode_figure({"PI + HP": loops["pi_hp"],
+                      "PI without HP: " + _margin_text(margins(loops["pi"])): loops["pi"]},
+                     np.logspace(-2, 3, 1500),
                      f"PI (K_P = {vp.kp:g}, K_I = {vp.ki:g}) with HP (cf. Figure 6.6)\n"
                      + _margin_text(margins(loops["pi_hp"])), out_dir / "bode_pi_hp.png",
                      -180.0),
