@@ -20,6 +20,18 @@ from .results import RunResult  # noqa: E402
 CONTROLLER_LABELS = {"p": "P", "vff-pi-hp": "VFF-PI-HP", "3smc": "3SMC"}
 
 
+def save_figure(fig, path) -> Path:
+    """Lay out ``fig``, write it as PNG to ``path`` (creating folders), close it."""
+    try:
+        fig.tight_layout()
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)
+    return path
+
+
 def plot_run(result: RunResult, path: Path, title: str | None = None) -> Path:
     """Write the figure of ``result`` to ``path`` (PNG) and return the path."""
     d = result.data
@@ -68,9 +80,4 @@ def plot_run(result: RunResult, path: Path, title: str | None = None) -> Path:
     for ax in axes:
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

@@ -32,6 +32,8 @@ from components.analysis.linear import LinearDrive, StepComparison, WorstCase
 from components.parameters.control import PParams, VffPiHpParams
 from components.parameters.hydraulics import SpoolParams
 
+from ..plots import save_figure
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
@@ -168,11 +170,7 @@ def _bode_figure(systems: dict[str, control.TransferFunction], w, title: str, ou
     if len(systems) > 1:
         am.legend(loc="best", fontsize=8)
     am.set_title(title, fontsize=9)
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def _margin_text(m: Margins) -> str:
@@ -183,7 +181,6 @@ def _margin_text(m: Margins) -> str:
 
 def plot_worst_case(wc: WorstCase, out_dir: Path) -> list[Path]:
     """Figures 6.1 (omega_n over the stroke) and 6.2 (zeta over the spool position)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(6.5, 4))
     ax.plot(wc.strokes, wc.omega_n["negative"], label="x_v < 0")
     ax.plot(wc.strokes, wc.omega_n["positive"], "--", label="x_v > 0")
@@ -193,10 +190,7 @@ def plot_worst_case(wc: WorstCase, out_dir: Path) -> list[Path]:
     ax.set_title("Eigenfrequency over the stroke (cf. Figure 6.1)", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    p1 = out_dir / "omega_n_stroke.png"
-    fig.savefig(p1, dpi=110)
-    plt.close(fig)
+    p1 = save_figure(fig, out_dir / "omega_n_stroke.png")
     fig, ax = plt.subplots(figsize=(6.5, 4))
     for side in (wc.spool < 0, wc.spool > 0):
         ax.plot(wc.spool[side], wc.zeta[side], "C0")
@@ -205,10 +199,7 @@ def plot_worst_case(wc: WorstCase, out_dir: Path) -> list[Path]:
     ax.set_title(f"Damping over the spool position at x_p = {wc.model.op.x_p:.3g} m "
                  "(cf. Figure 6.2)", fontsize=9)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    p2 = out_dir / "zeta_spool.png"
-    fig.savefig(p2, dpi=110)
-    plt.close(fig)
+    p2 = save_figure(fig, out_dir / "zeta_spool.png")
     return [p1, p2]
 
 
@@ -259,8 +250,4 @@ def plot_step(sc: StepComparison, out: Path) -> Path:
     av.legend()
     for a in (av, ax):
         a.grid(alpha=0.3)
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

@@ -13,6 +13,7 @@ import matplotlib
 from components.analysis.qp import QPEnvelope, QPPath, qp_path
 from components.errors import ParameterError
 
+from ..plots import save_figure
 from ..results import RunResult
 
 matplotlib.use("Agg")
@@ -81,13 +82,10 @@ def plot_qp(envelope: QPEnvelope, path: QPPath | None = None, *, out_png, title:
         ax.set_ylim(*ylim)
         ax.set_title(title or f"QP-plot: {envelope.drive} drive, "
                      f"P_s = {envelope.p_s / 1e5:.0f} bar")
-        fig.tight_layout()
-        out_png = Path(out_png)
-        out_png.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out_png, dpi=110)
-    finally:
+    except BaseException:
         plt.close(fig)
-    return out_png
+        raise
+    return save_figure(fig, out_png)
 
 
 def _draw_qp(ax, env: QPEnvelope, path: QPPath | None) -> None:

@@ -15,6 +15,7 @@ from components.analysis.workspace import Workspace, arm_outline
 from components.errors import InputRangeError
 from components.parameters.mechanics import ArmParams
 
+from ..plots import save_figure
 from ..scenarios import SCENARIOS
 
 matplotlib.use("Agg")
@@ -79,10 +80,7 @@ def plot_workspace(ws: Workspace, out_png, configurations=HOLD_CONFIGURATIONS, t
                      f"reach {ws.reach:.2f} m)")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="lower left", fontsize=7)
-        fig.tight_layout()
-        out_png = Path(out_png)
-        out_png.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out_png, dpi=110)
-    finally:
+    except BaseException:
         plt.close(fig)
-    return out_png
+        raise
+    return save_figure(fig, out_png)
