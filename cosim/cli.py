@@ -29,6 +29,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from components.errors import ParameterError
+from components.parameters.control import PParams, VffPiHpParams
 from components.parameters.hydraulics import DRIVE_NAMES
 
 from .campaign import ENGINES, format_table, run_and_write, run_campaign
@@ -77,6 +79,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="drive of the linear analysis (default: %(default)s)")
     a.add_argument("--tool-mass", type=float, default=0.0, metavar="KG",
                    help="point mass at the tool point in the linear analysis (default: 0)")
+    gains = a.add_argument_group("controller gains of the loops (default: the thesis')")
+    gains.add_argument("--kp-p", type=float, metavar="%/m", help="P controller gain")
+    gains.add_argument("--kp", type=float, metavar="%/m", help="PI proportional gain")
+    gains.add_argument("--ki", type=float, metavar="%/(m s)", help="PI integral gain")
+    gains.add_argument("--khp", type=float, metavar="%s/Pa",
+                       help="high-pass pressure feedback gain as implemented (eq. 6.12)")
+    gains.add_argument("--tau-hp", type=float, metavar="s", help="high-pass time constant")
     src = a.add_mutually_exclusive_group()
     src.add_argument("--results", type=Path, default=None,
                      help="campaign folder with <scenario>_vff-pi-hp.csv for the QP plots "
@@ -110,10 +119,19 @@ def _analyze(args) -> int:
         return 2
     options = {"ssp": str(args.ssp)} if args.ssp is not None and args.engine == "cosim" else {}
     try:
+        p_params = PParams(**({"kp": args.kp_p} if args.kp_p is not None else {}))
+        vff = VffPiHpParams(**{k: v for k, v in (("kp", args.kp), ("ki", args.ki),
+                                                 ("khp", args.khp), ("tau_hp", args.tau_hp))
+                               if v is not None})
+    except ParameterError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
         doc = run_analysis(args.out, args.drive, results=args.results,
                            simulate=not args.no_simulate, engine=args.engine, jobs=args.jobs,
                            progress=not args.no_progress, options=options,
-                           tool_mass=args.tool_mass, duration=args.duration)
+                           tool_mass=args.tool_mass, duration=args.duration,
+                           p_params=p_params, vff=vff)
     except (FileNotFoundError, RuntimeError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

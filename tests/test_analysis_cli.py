@@ -39,9 +39,18 @@ def test_analyze_names_missing_results(tmp_path, capsys):
     assert "acceleration_vff-pi-hp.csv" in err and "python -m cosim campaign" in err
 
 
+def test_analyze_uses_the_given_gains(tmp_path):
+    assert main(["analyze", "--out", str(tmp_path), "--no-simulate", "--kp-p", "300"]) == 0
+    doc = json.loads((tmp_path / "analysis.json").read_text())["linear"]
+    assert doc["controllers"]["p"]["kp"] == 300.0
+    # a lower P gain than the retuned one (10 dB) leaves more margin
+    assert doc["retuned"]["p"]["kp"] > 300.0 and doc["margins"]["p"]["gm_db"] > 10.0
+
+
 @pytest.mark.parametrize("argv, words", [
     (["--tool-mass", "-1"], "--tool-mass"),
     (["--duration", "0"], "--duration"),
+    (["--ki", "-3"], "VffPiHpParams.ki"),
 ])
 def test_analyze_rejects_bad_options(tmp_path, capsys, argv, words):
     assert main(["analyze", "--out", str(tmp_path), *argv]) == 2

@@ -81,6 +81,18 @@ def test_valve_dynamics_cost_margin(lin, designed):
     assert abs(complex(sv(0.0))) == pytest.approx(1.0)        # unity static gain
 
 
+def test_retune_meets_the_gain_margin_targets(lin):
+    r = loops.retune(lin, targets={"p": 8.0})
+    assert r["p"]["margins"]["gm_db"] == pytest.approx(8.0, abs=1e-6)
+    q = r["pi_hp"]
+    assert q["margins"]["gm_db"] == pytest.approx(6.0, abs=1e-6) and q["margins"]["stable"]
+    assert q["ki"] / q["kp"] == pytest.approx(16000 / 3200)           # zero kept
+    assert q["khp"] == pytest.approx(loops.THESIS_KHP / lin.k_q)      # eq. 6.12
+    # the retuned P gain really gives 8 dB on the plant
+    m = loops.margins(r["p"]["kp"] * loops.plant(lin, False))
+    assert m.gm_db == pytest.approx(8.0, abs=1e-6)
+
+
 def test_linear_report_writes_figures_and_strict_json(tmp_path):
     doc = linear_analysis(tmp_path)
     for name in doc["figures"]:

@@ -49,6 +49,8 @@ THESIS_KHP = 14.75
 """In-loop high-pass gain chosen in section 6.2 (eq. 6.12)."""
 KHP_SWEEP = (5.0, 15.0, 25.0)
 """In-loop high-pass gains of Figure 6.5."""
+DESIGN_TARGETS = {"p": 10.0, "pi_hp": 6.0}
+"""Gain-margin targets of section 6.2 (dB): about 10 dB for P, at least 6 dB for PI + HP."""
 
 _S = control.tf("s")
 
@@ -84,6 +86,45 @@ def margins(loop: control.TransferFunction) -> Margins:
     closed = control.feedback(loop, 1)
     stable = bool(np.all(np.real(closed.poles()) < 0.0))
     return Margins(gm_db, finite(w_pc), finite(pm), finite(w_gc), stable)
+
+
+def gain_for_margin(loop: control.TransferFunction, gm_db: float) -> float | None:
+    """Scalar factor ``k`` for which ``k * loop`` has the gain margin ``gm_db`` (dB).
+
+    A scalar gain does not move the phase crossover, so ``k = 10^((GM - gm_db)/20)``; None when
+    the loop has no phase crossover.
+    """
+    m = margins(loop)
+    return None if m.gm_db is None else 10.0 ** ((m.gm_db - gm_db) / 20.0)
+
+
+def retune(lin: LinearDrive, p_params: PParams | None = None,
+           vff: VffPiHpParams | None = None, targets: dict | None = None) -> dict:
+    """Gains that meet the section 6.2 gain-margin targets on the model ``lin``.
+
+    - P: ``K_P`` for ``targets["p"]`` dB (thesis: about 10 dB);
+    - PI + HP: the in-loop high-pass gain of the thesis (14.75) implemented as
+      ``K_hp/K_Q`` of *this* model (eq. 6.12), and ``K_P``, ``K_I`` scaled together (their
+      ratio kept) for ``targets["pi_hp"]`` dB (thesis: at least 6 dB).
+
+    Returns plain data with the gains and the margins they give, so the phase margin can be
+    checked against the 30-60 deg of section 6.2. This is how the design transfers to another
+    valve, cylinder, load or operating point.
+    """
+    pp = p_params or PParams()
+    vp = vff or VffPiHpParams()
+    t = {**DESIGN_TARGETS, **(targets or {})}
+    loops = design_loops(lin, p_params=pp, vff=vp)
+    out = {"targets_db": t}
+    k = gain_for_margin(loops["p"], t["p"])
+    if k is not None:
+        out["p"] = {"kp": k * pp.kp, "margins": margins(k * loops["p"]).as_dict()}
+    k = gain_for_margin(loops["pi_hp"], t["pi_hp"])
+    if k is not None:
+        out["pi_hp"] = {"kp": k * vp.kp, "ki": k * vp.ki, "khp": THESIS_KHP / lin.k_q,
+                        "tau_hp": vp.tau_hp,
+                        "margins": margins(k * loops["pi_hp"]).as_dict()}
+    return out
 
 
 def plant(lin: LinearDrive, gravity: bool = True) -> control.TransferFunction:

@@ -57,11 +57,6 @@ def stroke_range(drive: str) -> tuple[float, float]:
     return 0.05 * stroke, 0.95 * stroke
 
 
-def _gain_to_reach(m: loops.Margins, gm_db: float) -> float | None:
-    """Loop-gain factor that moves the gain margin ``m.gm_db`` to ``gm_db``."""
-    return None if m.gm_db is None else 10.0 ** ((m.gm_db - gm_db) / 20.0)
-
-
 def linear_analysis(out: Path, drive: str = "dipper", *, stroke_range_m=None,
                     tool_mass: float = 0.0, p_params: PParams | None = None,
                     vff: VffPiHpParams | None = None) -> dict:
@@ -87,7 +82,6 @@ def linear_analysis(out: Path, drive: str = "dipper", *, stroke_range_m=None,
         loaded[name] = {"tool_mass_kg": tool_mass + mass, "omega_n": ld.omega_n,
                         "zeta": ld.zeta, "K": ld.gain, "m_eq": ld.op.m_eq,
                         "p_l": ld.op.p_l}
-    pi_hp = designed["pi_hp"]
     doc = {
         "drive": drive,
         "posture": posture(drive),
@@ -105,12 +99,13 @@ def linear_analysis(out: Path, drive: str = "dipper", *, stroke_range_m=None,
                                       vp.khp * lin.k_q}},
         "margins": {k: m.as_dict() for k, m in designed.items()},
         "margins_with_valve": {k: m.as_dict() for k, m in with_valve.items()},
+        "retuned": loops.retune(lin, pp, vp),
         "step_comparison": sc.summary(),
         "figures": [p.name for p in figures],
     }
     if drive == "dipper":
-        factor = _gain_to_reach(pi_hp, loops.THESIS_MARGINS["pi_hp"]["gm_db"])
         pi_hp_loop = loops.design_loops(lin, p_params=pp, vff=vp)["pi_hp"]
+        factor = loops.gain_for_margin(pi_hp_loop, loops.THESIS_MARGINS["pi_hp"]["gm_db"])
         doc["thesis"] = {
             "operating_point": THESIS_OPERATING_POINT, "K_Q": THESIS_K_Q,
             "margins": loops.THESIS_MARGINS,
@@ -155,6 +150,14 @@ def format_linear(doc: dict) -> str:
                      f"at {th['hp']['w_pc']} rad/s (Figure 6.5); PI + HP {th['pi_hp']['gm_db']} dB "
                      f"at {th['pi_hp']['w_pc']} rad/s, {th['pi_hp']['pm_deg']} deg at "
                      f"{th['pi_hp']['w_gc']} rad/s (Figure 6.6)")
+    r = doc["retuned"]
+    if "p" in r and "pi_hp" in r:
+        q = r["pi_hp"]
+        lines.append(
+            f"Gains for the section 6.2 targets on this model: P K_P = {r['p']['kp']:.0f} %/m "
+            f"({r['targets_db']['p']:g} dB); PI + HP K_P = {q['kp']:.0f}, K_I = {q['ki']:.0f}, "
+            f"khp = {q['khp']:.3g} % s/Pa ({r['targets_db']['pi_hp']:g} dB, "
+            f"{q['margins']['pm_deg']:.1f} deg)")
     s = doc["step_comparison"]
     lines.append(f"Step {s['dx_v']:+.2f} % around the operating point: linear vs nonlinear "
                  f"velocity RMS difference {100 * s['velocity_error_rms_rel']:.2f} %")
@@ -247,7 +250,8 @@ def workspace_analysis(out: Path, runs: dict[str, RunResult] | None = None) -> d
 def run_analysis(out: Path, drive: str = "dipper", *, results: Path | None = None,
                  simulate: bool = True, engine: str = "cosim", jobs: int | None = None,
                  progress: bool = True, options: dict | None = None,
-                 tool_mass: float = 0.0, duration: float | None = None) -> dict:
+                 tool_mass: float = 0.0, duration: float | None = None,
+                 p_params: PParams | None = None, vff: VffPiHpParams | None = None) -> dict:
     """All analyses into ``out``; returns the document written to ``out/analysis.json``.
 
     The QP trajectories come from ``results`` (a campaign folder) when given, else from fresh
@@ -257,7 +261,8 @@ def run_analysis(out: Path, drive: str = "dipper", *, results: Path | None = Non
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"linear": linear_analysis(out, drive, tool_mass=tool_mass)}
+    doc = {"linear": linear_analysis(out, drive, tool_mass=tool_mass, p_params=p_params,
+                                     vff=vff)}
     runs = None
     if results is not None:
         runs = load_runs(results)
