@@ -72,6 +72,44 @@ class CosimError(RuntimeError):
         self.time = time
 
 
+def free_instance(fmu: FMU2Slave) -> None:
+    """Free an FMU instance and release its library safely (never raises).
+
+    fmpy's ``freeInstance`` also unloads the library, which is wrong for pythonfmu 0.7 FMUs on
+    two counts, both measured as crashes at process exit:
+
+    - the interpreter still holds objects from the library (unloading it made up to 14 exits
+      in 30 crash);
+    - its binary keeps its interpreter guard in a static ``shared_ptr`` that the C++ runtime
+      destroys at exit *before* the library's own destructor assigns to it again: a
+      use-after-free, seen as "corrupted double-linked list" (up to 8 exits in 20).
+
+    So the instance is freed with the raw ``fmi2FreeInstance``; a library that exports
+    pythonfmu's ``finalizePythonInterpreter`` (the function its destructor calls) has it called
+    now, while all is alive, which empties the guard, and stays loaded; any other library is
+    unloaded as fmpy would.
+    """
+    try:
+        fmu.fmi2FreeInstance(fmu.component)
+    except Exception:  # noqa: BLE001 - teardown of a failed run must not mask it
+        pass
+    release_library(fmu)
+
+
+def release_library(fmu: FMU2Slave, unload: bool = True) -> None:
+    """The library part of :func:`free_instance` (also for an instance that must stay, after
+    ``fmi2Fatal``: then ``unload=False``). Never raises."""
+    try:
+        fin = getattr(fmu.dll, "finalizePythonInterpreter", None)
+        if fin is not None:
+            fin.argtypes, fin.restype = [], None
+            fin()
+        elif unload:
+            fmu.freeLibrary()
+    except Exception:  # noqa: BLE001
+        pass
+
+
 @dataclass
 class Slave:
     """One FMU instance in an execution."""
@@ -352,21 +390,14 @@ class Execution:
         """Terminate and free every instance that is still usable."""
         for s in self.slaves.values():
             fatal = any(st == "fatal" for st, _ in s.messages)
-            if fatal:
-                continue  # FMI: no call is allowed after fmi2Fatal
+            if fatal:  # FMI: no call is allowed after fmi2Fatal; the instance stays
+                release_library(s.fmu, unload=False)
+                continue
             try:
                 s.fmu.terminate()
-                s.fmu.freeInstance()
             except Exception:  # noqa: BLE001 - teardown of a failed run must not mask it
                 pass
-        # unload the FMU libraries while the interpreter is alive (left to process exit,
-        # pythonfmu 0.7's native teardown was seen to corrupt the heap now and then)
-        for s in self.slaves.values():
-            if not any(st == "fatal" for st, _ in s.messages):
-                try:
-                    s.fmu.freeLibrary()
-                except Exception:  # noqa: BLE001
-                    pass
+            free_instance(s.fmu)
 
     def fmu_call_time(self) -> float:
         """Wall time spent inside FMU calls so far (s)."""

@@ -13,6 +13,8 @@ from fmpy.fmi2 import (
 from fmpy.fmi2 import calloc as _calloc
 from fmpy.fmi2 import free as _free
 
+from cosim.master import free_instance
+
 
 class Fmu:
     """One FMU instance with name-based get/set and captured log messages."""
@@ -62,8 +64,6 @@ class Fmu:
         try:
             self.fmu.terminate()
         finally:
-            self.fmu.freeInstance()
-            # unload while Python is alive (pythonfmu's static destructors, see cosim.master)
-            self.fmu.freeLibrary()
+            free_instance(self.fmu)     # not fmpy's: pythonfmu's libraries, see cosim.master
 
 

@@ -30,6 +30,7 @@ from components.parameters.control import VffPiHpParams  # noqa: E402
 from components.parameters.hydraulics import drive_params  # noqa: E402
 from components.power_unit import PowerUnit  # noqa: E402
 from components.trajectory import Trajectory as Profile  # noqa: E402
+from cosim.master import release_library  # noqa: E402
 from cosim.system import FMU_TYPES, connections, instances  # noqa: E402
 
 pytestmark = pytest.mark.fmu
@@ -259,6 +260,7 @@ def test_bad_parameters_fail_initialisation_naming_them(built, fmu_type, params,
     with pytest.raises(FMICallException):
         f.init(**params)
     assert any(expect in m for _, m in f.messages), f.messages
+    release_library(f.fmu, unload=False)   # the instance stays, the exit path is made safe
     _KEEP.append(f)
 
 
