@@ -114,9 +114,6 @@ def _analyze(args) -> int:
     if not (args.tool_mass >= 0.0 and args.tool_mass < float("inf")):
         print(f"error: --tool-mass must be >= 0 kg, got {args.tool_mass}", file=sys.stderr)
         return 2
-    if args.duration is not None and not args.duration > 0:
-        print(f"error: --duration must be > 0 s, got {args.duration}", file=sys.stderr)
-        return 2
     options = {"ssp": str(args.ssp)} if args.ssp is not None and args.engine == "cosim" else {}
     try:
         p_params = PParams(**({"kp": args.kp_p} if args.kp_p is not None else {}))
@@ -142,11 +139,11 @@ def _analyze(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    if args.command == "analyze":
-        return _analyze(args)
     if args.duration is not None and not args.duration > 0:
         print(f"error: --duration must be > 0 s, got {args.duration}", file=sys.stderr)
         return 2
+    if args.command == "analyze":
+        return _analyze(args)
     if args.command == "bench":
         from .bench import format_bench, run_bench
 

@@ -185,6 +185,14 @@ class LinearDrive:
 
 
 # ------------------------------------------------------------------ building the model
+def _gravity_force(x, index: int, p: ArmParams, tool_mass: float = 0.0) -> float:
+    """Gravity force (N) on cylinder ``index`` at strokes ``x``, with a tool-point mass."""
+    g = gravity_cylinder_forces(x, p)[index]
+    if tool_mass:
+        g += tool_mass * p.mass.g * tool_jacobian(x, p)[1, index]
+    return float(g)
+
+
 def arm_load(strokes, index: int, arm: ArmParams | None = None,
              tool_mass: float = 0.0) -> tuple[float, float, float]:
     """``(m_eq, g_eq, k_g)`` of cylinder ``index`` at ``strokes`` (kg, N, N/m).
@@ -199,12 +207,6 @@ def arm_load(strokes, index: int, arm: ArmParams | None = None,
     if not (math.isfinite(tool_mass) and tool_mass >= 0.0):
         raise InputRangeError(f"tool_mass must be >= 0 kg, got {tool_mass!r}")
 
-    def gravity(xx) -> float:
-        g = gravity_cylinder_forces(xx, p)[index]
-        if tool_mass:
-            g += tool_mass * p.mass.g * tool_jacobian(xx, p)[1, index]
-        return float(g)
-
     m = mass_matrix_cylinder(x, p)[index, index]
     if tool_mass:
         jt = tool_jacobian(x, p)[:, index]
@@ -214,8 +216,9 @@ def arm_load(strokes, index: int, arm: ArmParams | None = None,
     xp, xm = x.copy(), x.copy()
     xp[index] = min(x[index] + h, hi)
     xm[index] = max(x[index] - h, lo)
-    k_g = (gravity(xp) - gravity(xm)) / (xp[index] - xm[index])
-    return float(m), gravity(x), float(k_g)
+    k_g = ((_gravity_force(xp, index, p, tool_mass) - _gravity_force(xm, index, p, tool_mass))
+           / (xp[index] - xm[index]))
+    return float(m), _gravity_force(x, index, p, tool_mass), float(k_g)
 
 
 def _drive(drive: str | DriveParams) -> tuple[DriveParams, int]:
@@ -480,16 +483,14 @@ def step_comparison(drive: str | DriveParams, strokes, x_v0: float, dx_v: float,
     m_eq, _, _ = arm_load(x, index, p)
     b = p.friction[index].B
 
-    def gravity(xp: float) -> float:
-        xx = list(x)
-        xx[index] = xp
-        return float(gravity_cylinder_forces(xx, p)[index])
+    xx = list(x)
 
     def rhs(y, x_v):
         spool = [0.0] * vc.n_spool
         spool[vc._ix] = x_v
         d, force, _ = vc.derivatives_and_outputs([*spool, y[0], y[1]], x_v, p_s, y[2], y[3])
-        return [d[-2], d[-1], y[3], (force - gravity(y[2]) - b * y[3]) / m_eq]
+        xx[index] = y[2]
+        return [d[-2], d[-1], y[3], (force - _gravity_force(xx, index, p) - b * y[3]) / m_eq]
 
     # steady motion at x_v0: zero pressure rates and acceleration, position fixed at x0
     lin0 = linear_drive(params, x, x_v0, p_s=p_s, arm=p)

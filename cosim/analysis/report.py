@@ -69,8 +69,8 @@ def linear_analysis(out: Path, drive: str = "dipper", *, stroke_range_m=None,
     figures = loops.plot_worst_case(wc, out)
     figures += loops.plot_loops(lin, out, vff=vp, p_params=pp)
     valve = drive_params(drive).valve.spool
-    designed = {k: loops.margins(v) for k, v in loops.design_loops(lin, p_params=pp,
-                                                                   vff=vp).items()}
+    designed_loops = loops.design_loops(lin, p_params=pp, vff=vp)
+    designed = {k: loops.margins(v) for k, v in designed_loops.items()}
     with_valve = {k: loops.margins(v) for k, v in loops.design_loops(lin, valve, pp,
                                                                      vp).items()}
     sc = step_comparison(drive, lin.op.strokes, lin.op.x_v, 0.5 * lin.op.x_v, t_end=0.6)
@@ -104,7 +104,7 @@ def linear_analysis(out: Path, drive: str = "dipper", *, stroke_range_m=None,
         "figures": [p.name for p in figures],
     }
     if drive == "dipper":
-        pi_hp_loop = loops.design_loops(lin, p_params=pp, vff=vp)["pi_hp"]
+        pi_hp_loop = designed_loops["pi_hp"]
         factor = loops.gain_for_margin(pi_hp_loop, loops.THESIS_MARGINS["pi_hp"]["gm_db"])
         doc["thesis"] = {
             "operating_point": THESIS_OPERATING_POINT, "K_Q": THESIS_K_Q,
