@@ -3,8 +3,9 @@
 The spool transfer functions of eqs. B.6, B.8 and B.13 are realised as a small linear state
 space ``s' = A s + B u, x_v = C s`` (unity static gain). Over a step with the command held the
 update ``s+ = Ad s + Bd u`` is exact (zero-order-hold discretisation, computed once per step
-size with :func:`scipy.linalg.expm`), so the spool costs a 3x3 product per step whatever its
-bandwidth. The pure delays (4WRKE 8 ms, eq. B.8, and the optional command delay of section 3.2)
+size with the matrix exponential), so the spool costs a 3x3 product per step whatever its
+bandwidth (:func:`expm`: scaling and squaring, numpy only, so that the FMUs need no scipy at
+run time). The pure delays (4WRKE 8 ms, eq. B.8, and the optional command delay of section 3.2)
 act on the command and are handled by the drive (:mod:`components.drive`).
 
 Spool saturation: the spool stroke is limited to +-100 %. The flow uses the clipped position
@@ -17,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from .parameters.hydraulics import SpoolParams, ValveParams
 
@@ -42,6 +42,38 @@ def spool_state_space(spool: SpoolParams) -> tuple[np.ndarray, np.ndarray, np.nd
         b = np.array([0.0, w * w])
         c = np.array([1.0, 0.0])
     return a, b, c
+
+
+#: coefficients of the [6/6] Pade approximant of exp(x): (12-k)! 6! / (12! k! (6-k)!)
+_PADE6 = (1.0, 1.0 / 2.0, 5.0 / 44.0, 1.0 / 66.0, 1.0 / 792.0, 1.0 / 15840.0, 1.0 / 665280.0)
+
+
+def expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring with the [6/6] Pade approximant.
+
+    The matrix is scaled by ``2**-s`` until its 1-norm is at most 0.5, inside the range where
+    the [6/6] approximant is accurate to double precision (Higham 2005, theta_6 = 0.78), and
+    the result squared ``s`` times. Agrees with :func:`scipy.linalg.expm` to round-off on the
+    valve and pump matrices (tested); used instead of it so that the FMUs need only numpy.
+    """
+    a = np.asarray(a, dtype=float)
+    norm = float(np.abs(a).sum(axis=0).max()) if a.size else 0.0
+    if not math.isfinite(norm):
+        raise ValueError("expm: matrix has non-finite entries")
+    s = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    x = a / 2.0 ** s
+    eye = np.eye(a.shape[0])
+    power = eye
+    num = _PADE6[0] * eye
+    den = _PADE6[0] * eye
+    for k in range(1, 7):
+        power = power @ x
+        num = num + _PADE6[k] * power
+        den = den + (-1.0) ** k * _PADE6[k] * power
+    e = np.linalg.solve(den, num)
+    for _ in range(s):
+        e = e @ e
+    return e
 
 
 def discretise(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:

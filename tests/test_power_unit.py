@@ -51,7 +51,8 @@ def test_demand_above_pump_capacity_saturates_swash_and_pressure_falls():
     unit = PowerUnit()
     unit.initialize()
     ps = run(unit, lambda t: 3.0e-3, 1.0)
-    assert unit.swash == 1.0
+    # the swash plate settles on its full stroke (its linear state approaches 1 to round-off)
+    assert unit.swash == pytest.approx(1.0, abs=1e-12)
     assert ps[-1] < 50 * BAR
     assert np.all(np.isfinite(ps)) and ps.min() >= 0.0
 

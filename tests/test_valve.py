@@ -128,3 +128,35 @@ def test_spool_frequency_response_matches_bode(name, f):
     # h/2) sine, a 2 pi f h / 2 phase lag
     expect = 10.0 * abs(g) * np.sin(2 * math.pi * f * (t - h / 2) + np.angle(g))
     assert np.max(np.abs(got[tail] - expect[tail])) < 0.02 * 10.0
+
+
+def test_expm_matches_scipy_on_the_valve_and_pump_matrices():
+    """The numpy scaling-and-squaring exponential (the FMUs need no scipy) gives the exact
+    zero-order hold of scipy.linalg.expm to round-off, on every spool and the swash plate."""
+    import numpy as np
+    from scipy.linalg import expm as scipy_expm
+
+    from components.parameters.hydraulics import DRIVE_NAMES, PowerUnitParams, drive_params
+    from components.valve import expm, spool_state_space
+
+    systems = [spool_state_space(drive_params(d).valve.spool)[:2] for d in DRIVE_NAMES]
+    pu = PowerUnitParams()
+    w = 2.0 * math.pi * pu.f_swash            # the swash plate of components.power_unit
+    systems.append((np.array([[0.0, 1.0], [-w * w, -2.0 * pu.zeta_swash * w]]),
+                    np.array([0.0, w * w])))
+    for a, b in systems:
+        n = a.shape[0]
+        # the sub-steps the drives and the pump use (<= 1 ms): round-off; longer steps need
+        # up to 20 squarings, which amplify the round-off of both methods
+        for h, tol in ((1e-5, 1e-14), (2.5e-4, 1e-13), (1e-3, 2e-13), (1e-2, 1e-11),
+                       (1.0, 1e-9), (10.0, 1e-9)):
+            m = np.zeros((n + 1, n + 1))
+            m[:n, :n], m[:n, n] = a * h, b * h
+            ref = scipy_expm(m)
+            assert np.abs(expm(m) - ref).max() <= tol * max(1.0, np.abs(ref).max()), (a, h)
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        a = rng.normal(size=(4, 4)) * rng.choice([1e-3, 1.0, 10.0])
+        ref = scipy_expm(a)
+        assert np.abs(expm(a) - ref).max() <= 1e-11 * np.abs(ref).max()
+    assert np.array_equal(expm(np.zeros((3, 3))), np.eye(3))
