@@ -43,6 +43,19 @@ class NoLoad:
     def step(self, h, tool_x, tool_y, tool_vx, tool_vy) -> None:
         """Nothing to advance."""
 
+    def step_mean(self, h, tool_x, tool_y, tool_vx, tool_vy) -> tuple[float, float]:
+        """Advance over ``h`` (s) like :meth:`step`; return the mean force over the step (N).
+
+        The mean is the trapezoid of the forces at the start and at the end of the step with
+        the tool moving on at its velocity: the impulse the mechanism receives over the step,
+        divided by the step - the force a co-simulation master should hold on the mechanics'
+        input (a load force sampled at the step start lags the motion by half a step).
+        """
+        f0 = self.force(tool_x, tool_y, tool_vx, tool_vy)
+        self.step(h, tool_x, tool_y, tool_vx, tool_vy)
+        f1 = self.force(tool_x + tool_vx * h, tool_y + tool_vy * h, tool_vx, tool_vy)
+        return 0.5 * (f0[0] + f1[0]), 0.5 * (f0[1] + f1[1])
+
     def get_state(self) -> tuple:
         return ()
 
@@ -196,9 +209,13 @@ class PalletLoad(NoLoad):
         self._y, self._v = y, v
 
 
+_KINDS = {"none": NoLoad, "chain": ChainLoad, "pallet": PalletLoad}
+#: Names of the loads (the Payload FMU's parameter ``kind``).
+LOAD_KINDS = tuple(_KINDS)
+
+
 def make_load(kind: str, params=None):
     """Load by name: ``"none"``, ``"chain"`` or ``"pallet"`` (the Payload FMU's parameter)."""
-    kinds = {"none": NoLoad, "chain": ChainLoad, "pallet": PalletLoad}
-    if kind not in kinds:
-        raise ValueError(f"unknown load kind {kind!r}; known: {', '.join(kinds)}")
-    return kinds[kind]() if kind == "none" else kinds[kind](params)
+    if kind not in _KINDS:
+        raise ValueError(f"unknown load kind {kind!r}; known: {', '.join(LOAD_KINDS)}")
+    return _KINDS[kind]() if kind == "none" else _KINDS[kind](params)

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 from components.controllers import make_controller
 from components.errors import ParameterError
-from components.parameters.control import PParams, SmcParams, VffPiHpParams
+from components.parameters.control import LAW_NAMES, law_params
 
-CONTROLLERS = ("p", "vff-pi-hp", "3smc")
+CONTROLLERS = LAW_NAMES
 """Controller laws in the order of Table 8.1."""
 
 
@@ -61,7 +61,7 @@ SCENARIOS: dict[str, Scenario] = {
     "abrupt": Scenario("abrupt", "abrupt", "pallet", 20.0, _HOLD,
                        "Abrupt disturbance: a 250 kg pallet lifted at once (section 5.1.3)"),
 }
-"""The three thesis scenarios, in the order of Table 8.1."""
+"""The three thesis scenarios, in the order of Table 8.1 (:data:`SCENARIO_NAMES`)."""
 
 
 def get_scenario(name: str) -> Scenario:
@@ -75,14 +75,7 @@ def get_scenario(name: str) -> Scenario:
 
 def controller_params(scenario: str, law: str):
     """Controller parameters the thesis used for ``law`` in ``scenario``."""
-    law = law.lower()
-    if law == "p":
-        return PParams()
-    if law == "vff-pi-hp":
-        return VffPiHpParams.for_scenario(scenario)
-    if law == "3smc":
-        return SmcParams()
-    raise ParameterError(f"unknown controller {law!r}; expected one of {', '.join(CONTROLLERS)}")
+    return law_params(law, scenario)
 
 
 def controller_for(scenario: str, law: str, x_hold=None):

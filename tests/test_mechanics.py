@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from components.errors import InputRangeError, ParameterError
@@ -220,11 +220,17 @@ def test_mass_matrix_spd_over_grid_cylinder_and_joint_space():
 
 @settings(max_examples=25, deadline=None)
 @given(strokes(), st.tuples(*(st.floats(-0.3, 0.3) for _ in range(4))))
+@example(x=(0.0, 0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0, 4e-07))  # a tiny velocity
 def test_mdot_minus_2c_skew_and_c_v_equals_h(x, v):
     x = np.clip(np.array(x), 1e-3, HI - 1e-3)
     v = np.array(v)
     eps = 1e-6
-    Mdot = (mass_matrix_cylinder(x + eps * v) - mass_matrix_cylinder(x - eps * v)) / (2 * eps)
+    # Mdot is linear in v: difference along the unit direction (a fixed step eps, so the
+    # round-off of the difference quotient does not grow as |v| shrinks) and scale by |v|
+    speed = float(np.linalg.norm(v))
+    u = v / speed if speed > 0.0 else v
+    Mdot = speed * (mass_matrix_cylinder(x + eps * u)
+                    - mass_matrix_cylinder(x - eps * u)) / (2 * eps)
     C = coriolis_matrix_cylinder(x, v)
     S = Mdot - 2 * C
     scale = max(1.0, np.abs(Mdot).max(), np.abs(C).max())
@@ -232,9 +238,9 @@ def test_mdot_minus_2c_skew_and_c_v_equals_h(x, v):
     assert C @ v == pytest.approx(velocity_forces_cylinder(x, v), rel=1e-9, abs=1e-9)
     # joint space (eq. 2.27)
     D0, Cq, _, qd = joint_space_dynamics(x, v)
-    Dp, _, _, _ = joint_space_dynamics(x + eps * v, v)
-    Dm, _, _, _ = joint_space_dynamics(x - eps * v, v)
-    Sq = (Dp - Dm) / (2 * eps) - 2 * Cq
+    Dp, _, _, _ = joint_space_dynamics(x + eps * u, v)
+    Dm, _, _, _ = joint_space_dynamics(x - eps * u, v)
+    Sq = speed * (Dp - Dm) / (2 * eps) - 2 * Cq
     assert np.abs(Sq + Sq.T).max() < 1e-5 * max(1.0, np.abs(Cq).max(), np.abs(D0).max())
 
 

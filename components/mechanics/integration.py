@@ -240,6 +240,19 @@ def arm_rhs(x, v, f_cyl, f_tool=(0.0, 0.0), model=None):
     return np.array(vs), np.array(a)
 
 
+def holding_forces(x, f_tool=(0.0, 0.0), model=None) -> tuple[float, float, float, float]:
+    """Cylinder forces (N) that hold the arm at rest at strokes ``x`` under the tool force.
+
+    At rest eq. 2.35 reduces to ``f_cyl + J_t(x)^T f_tool - G(x) = 0``, so the holding forces
+    are ``G(x) - J_t(x)^T f_tool``: the static load each cylinder carries. Unchecked (fast);
+    ``model`` as in :func:`arm_rhs`.
+    """
+    am = _as_model(model)
+    _, _, g, jt = terms(am.dm, *x, 0.0, 0.0, 0.0, 0.0)
+    fx, fy = f_tool
+    return tuple(g[i] - (jt[i][0] * fx + jt[i][1] * fy) for i in range(4))
+
+
 class Arm:
     """The arm's state in cylinder space with a fixed-cost step.
 
@@ -309,6 +322,10 @@ class Arm:
         km = self._am.dm.km
         r = joint_maps(km, *self._x)
         return self._x + self._v + (r[0], r[3], r[6], r[7]) + tool_kernel(km, *self._x, *self._v)
+
+    def holding_forces(self, f_tool=(0.0, 0.0)) -> tuple[float, float, float, float]:
+        """Cylinder forces (N) that hold the arm at rest here, see :func:`holding_forces`."""
+        return holding_forces(self._x, f_tool, self._am)
 
     def energy(self) -> tuple[float, float]:
         """``(kinetic, potential)`` energy (J); potential zero at the height of O0."""

@@ -23,6 +23,11 @@ from dataclasses import dataclass
 from ..errors import ParameterError
 from ._validate import Checked, param
 
+#: The three experiments of Chapters 5 and 8, in the order of Table 8.1.
+SCENARIO_NAMES = ("acceleration", "progressive", "abrupt")
+#: The three control laws of Chapters 6-8, in the order of Table 8.1.
+LAW_NAMES = ("p", "vff-pi-hp", "3smc")
+
 #: Dipper cylinder piston and rod diameters (Table A.1), m.
 DIPPER_PISTON_DIAMETER = 0.127
 DIPPER_ROD_DIAMETER = 0.063
@@ -200,15 +205,38 @@ PROFILE_DESIGNS: dict[str, ProfileDesign] = {
     "abrupt": PROGRESSIVE_DESIGN,
 }
 
+def law_params(law: str, scenario: str = "progressive", **changes) -> CommonControlParams:
+    """The parameters the thesis used for control law ``law`` in ``scenario`` (Chapter 8).
+
+    The one table of controller gains: the VFF-PI-HP gains are scaled per scenario
+    (:data:`VFF_PI_HP_GAIN_SCALE`), P and 3SMC use the same gains everywhere. ``changes``
+    override fields (e.g. ``sample_time``). A bad name raises :class:`ParameterError`.
+    """
+    if scenario not in SCENARIO_NAMES:
+        raise ParameterError(f"unknown scenario {scenario!r}; expected one of "
+                             f"{', '.join(SCENARIO_NAMES)}")
+    key = str(law).lower()
+    if key == "p":
+        return PParams(**changes)
+    if key == "vff-pi-hp":
+        return VffPiHpParams.for_scenario(scenario, **changes)
+    if key == "3smc":
+        return SmcParams(**changes)
+    raise ParameterError(f"unknown control law {law!r}; expected one of {', '.join(LAW_NAMES)}")
+
+
 __all__ = [
     "ACCELERATION_DESIGN",
     "DIPPER_AREA_RATIO",
+    "LAW_NAMES",
     "PROFILE_DESIGNS",
     "PROGRESSIVE_DESIGN",
+    "SCENARIO_NAMES",
     "VFF_PI_HP_GAIN_SCALE",
     "CommonControlParams",
     "PParams",
     "ProfileDesign",
     "SmcParams",
     "VffPiHpParams",
+    "law_params",
 ]
