@@ -46,8 +46,11 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--engine", choices=ENGINES, default="cosim",
                         help="simulation engine (default: %(default)s)")
         sp.add_argument("--ssp", type=Path, default=None,
-                        help="system file for cosim (default: build/BackhoeSystem.ssp, "
-                             "built when missing or stale)")
+                        help="system file for cosim (default: BackhoeSystem.ssp of the build "
+                             "folder, built when missing or stale)")
+        sp.add_argument("--build-dir", type=Path, default=None,
+                        help="build folder of the FMUs (default: $BACKHOE_COSIM_BUILD or "
+                             "~/.cache/backhoe-cosim/build)")
         sp.add_argument("--replace", action="append", default=[], metavar="INSTANCE=FMU",
                         help="cosim: run INSTANCE with another FMU (repeatable)")
         sp.add_argument("--coupling", choices=("gauss-seidel", "jacobi"),
@@ -100,6 +103,12 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
     a.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    bd = sub.add_parser("build", help="build the FMUs and BackhoeSystem.ssp (what changed)")
+    bd.add_argument("--out", type=Path, default=None,
+                    help="output folder (default: $BACKHOE_COSIM_BUILD or "
+                         "~/.cache/backhoe-cosim/build)")
+    bd.add_argument("--force", action="store_true", help="rebuild everything")
+
     b = sub.add_parser("bench", help="real-time factors of co-simulation and reference")
     b.add_argument("--out", type=Path, default=Path("results"), help="folder for bench.json")
     b.add_argument("--duration", type=float, default=None,
@@ -144,6 +153,16 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.command == "analyze":
         return _analyze(args)
+    if args.command == "build":
+        from .build import BuildError, build_all
+
+        try:
+            built = build_all(args.out, force=args.force)
+        except BuildError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+        print(f"FMUs and {built.ssp.name} in {built.ssp.parent}")
+        return 0
     if args.command == "bench":
         from .bench import format_bench, run_bench
 
@@ -163,20 +182,23 @@ def main(argv: list[str] | None = None) -> int:
                 return 2
             replace[inst] = path
         options = {"replace": replace, "coupling": args.coupling}
-        if args.ssp is not None:
-            options["ssp"] = str(args.ssp)
-    elif args.replace or args.ssp:
-        print("error: --replace and --ssp apply to --engine cosim only", file=sys.stderr)
+        from .build import BuildError
+        from .engine import ensure_built
+
+        try:
+            options["ssp"] = str(ensure_built(args.ssp, args.build_dir))
+        except BuildError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+    elif args.replace or args.ssp or args.build_dir:
+        print("error: --replace, --ssp and --build-dir apply to --engine cosim only",
+              file=sys.stderr)
         return 2
     if args.command == "campaign":
         rows = run_campaign(args.engine, args.scenario, args.controller, args.out,
                             jobs=args.jobs, duration=args.duration,
                             progress=not args.no_progress, options=options)
     else:
-        if args.engine == "cosim":
-            from .engine import ensure_built
-
-            options["ssp"] = str(ensure_built(options.get("ssp")))
         rows = [run_and_write(args.engine, args.scenario, args.controller, str(args.out),
                               args.duration, options)]
         from .results import write_summary

@@ -20,9 +20,6 @@ from .scenarios import get_scenario
 from .ssp import check_system, read_system, replace_fmu
 from .system import run_parameters
 
-ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_SSP = ROOT / "build" / "BackhoeSystem.ssp"
-
 RECORDED = {
     **{c: ["q_s"] for c in DRIVE_NAMES},
     "traj": ["x_ref", "v_ref", "a_ref"],
@@ -35,16 +32,14 @@ RECORDED = {
 }
 
 
-def ensure_built(ssp: Path | None = None) -> Path:
-    """The SSP to use; with the default path, build the FMUs first if missing or stale."""
+def ensure_built(ssp: str | Path | None = None, build_dir: str | Path | None = None) -> Path:
+    """The SSP to use; without one, build the FMUs into ``build_dir`` (default: the default
+    build folder) first - only what is missing or stale, :func:`cosim.build.build_all`."""
     if ssp is not None:
         return Path(ssp)
-    import sys
+    from .build import build_all
 
-    sys.path.insert(0, str(ROOT))
-    import build
-
-    return build.build_all(DEFAULT_SSP.parent, quiet=True)["ssp"]
+    return build_all(build_dir, quiet=True).ssp
 
 
 class Recorder:

@@ -57,7 +57,6 @@ from fmpy.fmi2 import free as _free
 
 from .ssp import FmuSpec, SystemSpec
 
-DEFAULT_ORDER = ("ctrl", "traj", "boom", "dipper", "extender", "bucket", "hpu", "load", "arm")
 STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
 _WARNING = 1
 """fmi2Warning: any status above it fails the call."""
@@ -145,7 +144,8 @@ class Execution:
     fmus : dict of FmuSpec by component (from :func:`cosim.ssp.check_system`)
     step_size : communication step (s)
     coupling : ``"gauss-seidel"`` or ``"jacobi"``
-    order : coupling order (instance names); default :data:`DEFAULT_ORDER`
+    order : coupling order (instance names); default: the system's coupling annotation, then
+        system order
     parameters : extra parameter values ``{instance: {name: value}}`` over the system's
     outputs : extra output variables to read every step ``{instance: [names]}`` (for observers)
     """
@@ -165,7 +165,7 @@ class Execution:
         self.n = 0
         self.coupling = coupling
         names = list(system.components)
-        order = [o for o in (order or DEFAULT_ORDER) if o in system.components]
+        order = [o for o in (order or system.order) if o in system.components]
         self.order = order + [n for n in names if n not in order]
         self.parameters = {n: dict(c.parameters) for n, c in system.components.items()}
         for inst, values in (parameters or {}).items():
@@ -229,8 +229,9 @@ class Execution:
 
     def _callbacks_for(self, slave: Slave):
         def log(_env, _instance, status, _category, message):
+            # the message is a printf format without arguments: '%%' stands for '%'
             slave.messages.append((STATUS.get(status, str(status)),
-                                   message.decode(errors="replace")))
+                                   message.decode(errors="replace").replace("%%", "%")))
 
         cb = fmi2CallbackFunctions()
         cb.logger = fmi2CallbackLoggerTYPE(log)

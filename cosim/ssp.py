@@ -1,12 +1,22 @@
-"""Read an SSP file into plain data and check it against the FMUs' modelDescriptions.
+"""SSP system files: write them from plain data, read them back and check them against the FMUs.
 
-Parse, then build (STYLE.md): :func:`read_system` unpacks the archive safely, reads
-``SystemStructure.ssd`` with fmpy's SSP reader, and returns a :class:`SystemSpec` of plain
-dataclasses (components, their FMU paths and parameter values, connections). :func:`check_system`
-then checks every connection (variables exist, output -> input, same type, same unit) and every
-parameter binding, raising :class:`SystemDescriptionError` with a message naming the culprit.
-Replacing an instance's FMU (:func:`replace_fmu`) re-runs the same checks, so a replacement
-that does not honour the interface is rejected with the list of what is missing or mismatched.
+Parse, then build: :func:`read_system` reads an ``.ssp`` archive (unpacked safely), an unpacked
+system folder or one ``.ssd`` file into a :class:`SystemSpec` of plain dataclasses (components,
+their FMU paths and parameter values, connections, the coupling order annotation).
+:func:`check_system` then checks every connection (variables exist, output -> input, same type,
+same unit) and every parameter binding, raising :class:`SystemDescriptionError` with a message
+naming the culprit. Replacing an instance's FMU (:func:`replace_fmu`) re-runs the same checks, so
+a replacement that does not honour the interface is rejected with the list of what differs.
+
+Variants: an SSP archive may hold several ``.ssd`` files beside the default
+``SystemStructure.ssd`` (SSP 1.0, "variants"); ``read_system(path, variant="abrupt_p")`` reads
+``abrupt_p.ssd``. libcosim takes a variant as the path of its ``.ssd`` in an unpacked folder.
+
+Annotations this project writes and reads (other tools ignore them):
+
+- ``org.backhoe-cosim.coupling`` on the system: ``<bc:Coupling order="ctrl traj ..."/>``, the
+  order in which a Gauss-Seidel master should step the instances (see ``docs/architecture.md``);
+- ``com.opensimulationplatform`` on the default experiment: the fixed step for libcosim.
 """
 
 from __future__ import annotations
@@ -16,6 +26,18 @@ import tempfile
 import zipfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path, PurePosixPath
+from xml.etree.ElementTree import Element, SubElement, register_namespace, tostring
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "bc": "https://backhoe-cosim.example.org/SSP/annotations",
+}
+COUPLING_ANNOTATION = "org.backhoe-cosim.coupling"
+OSP_ANNOTATION = "com.opensimulationplatform"
+DEFAULT_SSD = "SystemStructure.ssd"
 
 
 class SystemDescriptionError(ValueError):
@@ -56,10 +78,18 @@ class ComponentSpec:
 
 @dataclass(frozen=True)
 class ConnectionSpec:
+    """One connection ``start_element.start_connector -> end_element.end_connector``."""
+
     start_element: str
     start_connector: str
     end_element: str
     end_connector: str
+
+    @classmethod
+    def of(cls, start: str, end: str) -> ConnectionSpec:
+        """From ``"instance.output"`` and ``"instance.input"``."""
+        (a, b), (c, d) = start.split(".", 1), end.split(".", 1)
+        return cls(a, b, c, d)
 
     def __str__(self) -> str:
         return (f"{self.start_element}.{self.start_connector} -> "
@@ -72,9 +102,14 @@ class SystemSpec:
     components: dict[str, ComponentSpec]
     connections: list[ConnectionSpec]
     stop_time: float | None
-    root: Path  # folder the archive was unpacked to
+    root: Path  # folder the FMU paths are relative to
+    #: coupling order from the system's annotation (instance names), if any
+    order: tuple[str, ...] = ()
+    #: fixed communication step from the default experiment's annotation (s), if any
+    step_size: float | None = None
 
 
+# ---------------------------------------------------------------------- reading
 def _safe_extract(ssp: Path, dest: Path) -> None:
     with zipfile.ZipFile(ssp) as z:
         for member in z.namelist():
@@ -85,49 +120,114 @@ def _safe_extract(ssp: Path, dest: Path) -> None:
         z.extractall(dest)
 
 
-def read_system(path: str | Path, workdir: str | Path | None = None) -> SystemSpec:
-    """Unpack ``path`` (an ``.ssp``) and read its system structure into plain data."""
-    from fmpy.ssp.ssd import read_ssd
+def _validate(root, source: Path) -> None:
+    """Schema validation with the SSP 1.0 schemas that fmpy ships."""
+    from fmpy.ssp.ssd import validate_tree
 
+    try:
+        validate_tree(root, "SystemStructureDescription.xsd")
+    except Exception as exc:  # fmpy raises a bare Exception with the schema's messages
+        raise SystemDescriptionError(f"{source}: {exc}") from None
+
+
+def _float(text: str | None, what: str) -> float:
+    try:
+        return float(text)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise SystemDescriptionError(f"{what}: {text!r} is not a number") from None
+
+
+def _parse_ssd(ssd_file: Path, root_dir: Path) -> SystemSpec:
+    from lxml import etree
+
+    try:
+        tree = etree.parse(str(ssd_file))
+    except (OSError, etree.XMLSyntaxError) as exc:
+        raise SystemDescriptionError(f"{ssd_file.name} is not valid XML: {exc}") from None
+    root = tree.getroot()
+    _validate(root, ssd_file)
+    system = root.find("ssd:System", NS)
+    components: dict[str, ComponentSpec] = {}
+    for e in system.findall("ssd:Elements/ssd:Component", NS):
+        name, source = e.get("name"), e.get("source")
+        src = PurePosixPath(source)
+        if src.is_absolute() or ".." in src.parts:
+            raise SystemDescriptionError(
+                f"component {name}: source {source!r} escapes the archive folder")
+        params: dict[str, float | str] = {}
+        for binding in e.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+            if binding.get("source"):
+                raise SystemDescriptionError(
+                    f"component {name}: external parameter files are not supported "
+                    f"({binding.get('source')})")
+            for p in binding.findall(
+                    "ssd:ParameterValues/ssv:ParameterSet/ssv:Parameters/ssv:Parameter", NS):
+                value = next(iter(p), None)
+                if value is None:
+                    raise SystemDescriptionError(f"component {name}: parameter "
+                                                 f"{p.get('name')} has no value")
+                kind = etree.QName(value).localname
+                raw = value.get("value")
+                what = f"component {name}: parameter {p.get('name')}"
+                if kind == "String":
+                    params[p.get("name")] = raw
+                elif kind in ("Real", "Integer"):
+                    params[p.get("name")] = _float(raw, what)
+                elif kind == "Boolean":
+                    params[p.get("name")] = float(raw in ("true", "1"))
+                else:
+                    raise SystemDescriptionError(f"{what}: values of type {kind} are not "
+                                                 "supported")
+        components[name] = ComponentSpec(name, root_dir / src, params)
+    conns = [ConnectionSpec(c.get("startElement"), c.get("startConnector"), c.get("endElement"),
+                            c.get("endConnector"))
+             for c in system.findall("ssd:Connections/ssd:Connection", NS)]
+    order: tuple[str, ...] = ()
+    for ann in system.findall("ssd:Annotations/ssc:Annotation", NS):
+        if ann.get("type") == COUPLING_ANNOTATION:
+            coupling = ann.find("bc:Coupling", NS)
+            if coupling is not None:
+                order = tuple(coupling.get("order", "").split())
+    stop, step = None, None
+    de = root.find("ssd:DefaultExperiment", NS)
+    if de is not None:
+        if de.get("stopTime") is not None:
+            stop = _float(de.get("stopTime"), "DefaultExperiment stopTime")
+        for fixed in de.iterfind("ssd:Annotations/ssc:Annotation/osp:Algorithm/"
+                                 "osp:FixedStepAlgorithm", NS):
+            step = _float(fixed.get("baseStepSize"), "FixedStepAlgorithm baseStepSize")
+    return SystemSpec(root.get("name"), components, conns, stop, root_dir, order, step)
+
+
+def read_system(path: str | Path, workdir: str | Path | None = None,
+                variant: str | None = None) -> SystemSpec:
+    """Read an ``.ssp`` archive, an unpacked system folder or an ``.ssd`` file.
+
+    An archive is unpacked into ``workdir`` (default: a new temporary folder). ``variant``
+    names another ``.ssd`` of the archive or folder than ``SystemStructure.ssd``.
+    """
     path = Path(path)
     if not path.exists():
         raise SystemDescriptionError(f"system file {path} does not exist")
-    root = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="backhoe_ssp_"))
-    try:
-        _safe_extract(path, root)
-    except zipfile.BadZipFile as exc:
-        raise SystemDescriptionError(f"{path} is not an SSP (zip) archive: {exc}") from None
-    ssd_file = root / "SystemStructure.ssd"
+    ssd_name = f"{variant}.ssd" if variant else DEFAULT_SSD
+    if path.is_dir():
+        root = path
+    elif path.suffix == ".ssd":
+        if variant:
+            raise SystemDescriptionError(f"{path}: a variant applies to an .ssp or a folder")
+        return _parse_ssd(path, path.parent)
+    else:
+        root = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="backhoe_ssp_"))
+        try:
+            _safe_extract(path, root)
+        except zipfile.BadZipFile as exc:
+            raise SystemDescriptionError(f"{path} is not an SSP (zip) archive: {exc}") from None
+    ssd_file = root / ssd_name
     if not ssd_file.exists():
-        raise SystemDescriptionError(f"{path} has no SystemStructure.ssd")
-    try:
-        ssd = read_ssd(str(path))
-    except Exception as exc:
-        raise SystemDescriptionError(f"{path}: SystemStructure.ssd is invalid: {exc}") from None
-    components: dict[str, ComponentSpec] = {}
-    for e in ssd.system.elements:
-        src = PurePosixPath(e.source)
-        if src.is_absolute() or ".." in src.parts:
-            raise SystemDescriptionError(
-                f"component {e.name}: source {e.source!r} escapes the archive folder")
-        fmu = root / src
-        params: dict[str, float | str] = {}
-        for binding in e.parameterBindings or []:
-            if binding.source:
-                raise SystemDescriptionError(
-                    f"component {e.name}: external parameter files are not supported "
-                    f"({binding.source})")
-            for pset in binding.parameterValues or []:
-                for p in pset.parameters:
-                    value = p.value
-                    params[p.name] = value if p.type == "String" else float(value)
-        components[e.name] = ComponentSpec(e.name, fmu, params)
-    conns = [ConnectionSpec(c.startElement, c.startConnector, c.endElement, c.endConnector)
-             for c in ssd.system.connections]
-    stop = None
-    if ssd.defaultExperiment is not None and ssd.defaultExperiment.stopTime is not None:
-        stop = float(ssd.defaultExperiment.stopTime)
-    return SystemSpec(ssd.name, components, conns, stop, root)
+        known = sorted(p.stem for p in root.glob("*.ssd"))
+        raise SystemDescriptionError(f"{path} has no {ssd_name} (it has: "
+                                     f"{', '.join(known) or 'no .ssd file'})")
+    return _parse_ssd(ssd_file, root)
 
 
 def read_fmu(path: Path, component: str) -> FmuSpec:
@@ -174,6 +274,9 @@ def check_system(system: SystemSpec) -> dict[str, FmuSpec]:
             elif (v.type == "String") != isinstance(value, str):
                 problems.append(f"component {name}: parameter {p} is {v.type}, "
                                 f"got {type(value).__name__} {value!r}")
+    for o in system.order:
+        if o not in system.components:
+            problems.append(f"coupling order names unknown component {o!r}")
     ends: dict[tuple[str, str], ConnectionSpec] = {}
     for c in system.connections:
         for element in (c.start_element, c.end_element):
@@ -236,3 +339,121 @@ def replace_fmu(system: SystemSpec, component: str, fmu_path: str | Path) -> Sys
             f"replacement {fmu_path.name} for component {component} does not honour the "
             f"interface: {exc}") from None
     return new
+
+
+# ---------------------------------------------------------------------- writing
+@dataclass(frozen=True)
+class InstanceSpec:
+    """One instance to write: its name, FMU type (model identifier) and parameter values."""
+
+    name: str
+    fmu_type: str
+    parameters: dict = field(default_factory=dict)
+
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{NS[prefix]}}}{tag}"
+
+
+def write_ssd(name: str, instances: list[InstanceSpec], connections: list[ConnectionSpec],
+              fmu_paths: dict[str, Path], order: tuple[str, ...] = (),
+              stop_time: float | None = None, step_size: float | None = None) -> bytes:
+    """``SystemStructure.ssd`` text: instances (FMU ``resources/<type>.fmu``), their connectors
+    and parameter values, the connections, the units, and the annotations of this module."""
+    from fmpy import read_model_description
+
+    for k, v in NS.items():
+        register_namespace(k, v)
+    descriptions = {t: read_model_description(str(p)) for t, p in fmu_paths.items()}
+    root = Element(_q("ssd", "SystemStructureDescription"), {"version": "1.0", "name": name})
+    system = SubElement(root, _q("ssd", "System"), {"name": name})
+    elements = SubElement(system, _q("ssd", "Elements"))
+    units: dict[str, object] = {}
+    for inst in instances:
+        md = descriptions[inst.fmu_type]
+        comp = SubElement(elements, _q("ssd", "Component"), {
+            "name": inst.name, "type": "application/x-fmu-sharedlibrary",
+            "source": f"resources/{inst.fmu_type}.fmu"})
+        conns = SubElement(comp, _q("ssd", "Connectors"))
+        for v in md.modelVariables:
+            if v.causality not in ("input", "output", "parameter"):
+                continue
+            c = SubElement(conns, _q("ssd", "Connector"), {"name": v.name, "kind": v.causality})
+            if v.type == "Real":
+                SubElement(c, _q("ssc", "Real"), {"unit": v.unit} if v.unit else {})
+                if v.unit:
+                    units[v.unit] = next(u for u in md.unitDefinitions if u.name == v.unit)
+            elif v.type == "String":
+                SubElement(c, _q("ssc", "String"))
+        if inst.parameters:
+            binds = SubElement(comp, _q("ssd", "ParameterBindings"))
+            bind = SubElement(binds, _q("ssd", "ParameterBinding"))
+            values = SubElement(bind, _q("ssd", "ParameterValues"))
+            pset = SubElement(values, _q("ssv", "ParameterSet"),
+                              {"version": "1.0", "name": f"{inst.name}_parameters"})
+            params = SubElement(pset, _q("ssv", "Parameters"))
+            for pname, value in inst.parameters.items():
+                p = SubElement(params, _q("ssv", "Parameter"), {"name": pname})
+                if isinstance(value, str):
+                    SubElement(p, _q("ssv", "String"), {"value": value})
+                else:
+                    SubElement(p, _q("ssv", "Real"), {"value": repr(float(value))})
+    cons = SubElement(system, _q("ssd", "Connections"))
+    for c in connections:
+        SubElement(cons, _q("ssd", "Connection"), {
+            "startElement": c.start_element, "startConnector": c.start_connector,
+            "endElement": c.end_element, "endConnector": c.end_connector})
+    if order:
+        anns = SubElement(system, _q("ssd", "Annotations"))
+        ann = SubElement(anns, _q("ssc", "Annotation"), {"type": COUPLING_ANNOTATION})
+        SubElement(ann, _q("bc", "Coupling"), {"order": " ".join(order)})
+    udefs = SubElement(root, _q("ssd", "Units"))
+    for uname in sorted(units):
+        ue = SubElement(udefs, _q("ssc", "Unit"), {"name": uname})
+        bu = units[uname].baseUnit
+        attrs = {}
+        for exp in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"):
+            val = getattr(bu, exp, 0) if bu is not None else 0
+            if val:
+                attrs[exp] = str(val)
+        if bu is not None and getattr(bu, "factor", 1.0) != 1.0:
+            attrs["factor"] = repr(bu.factor)
+        SubElement(ue, _q("ssc", "BaseUnit"), attrs)
+    de_attrs = {"startTime": "0.0"}
+    if stop_time is not None:
+        de_attrs["stopTime"] = repr(float(stop_time))
+    de = SubElement(root, _q("ssd", "DefaultExperiment"), de_attrs)
+    if step_size is not None:
+        anns = SubElement(de, _q("ssd", "Annotations"))
+        ann = SubElement(anns, _q("ssc", "Annotation"), {"type": OSP_ANNOTATION})
+        alg = SubElement(ann, _q("osp", "Algorithm"))
+        SubElement(alg, _q("osp", "FixedStepAlgorithm"), {"baseStepSize": repr(step_size)})
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root, encoding="utf-8")
+
+
+def write_ssp(dest: Path, ssds: dict[str, bytes], fmu_paths: dict[str, Path],
+              folder: Path | None = None) -> Path:
+    """Write the archive ``dest`` with the ``.ssd`` files ``ssds`` (``SystemStructure.ssd`` and
+    the variants) and the FMUs in ``resources/``; also as an unpacked ``folder`` if given."""
+    if DEFAULT_SSD not in ssds:
+        raise ValueError(f"an SSP needs {DEFAULT_SSD}")
+    dest = Path(dest)
+    tmp = dest.with_name(dest.name + ".part")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, data in ssds.items():
+            z.writestr(name, data)
+        for fmu_type, path in fmu_paths.items():
+            z.write(path, f"resources/{fmu_type}.fmu")
+    tmp.replace(dest)
+    if folder is not None:
+        folder = Path(folder)
+        staging = folder.with_name(folder.name + ".part")
+        shutil.rmtree(staging, ignore_errors=True)
+        (staging / "resources").mkdir(parents=True)
+        for name, data in ssds.items():
+            (staging / name).write_bytes(data)
+        for fmu_type, path in fmu_paths.items():
+            shutil.copy2(path, staging / "resources" / f"{fmu_type}.fmu")
+        shutil.rmtree(folder, ignore_errors=True)
+        staging.replace(folder)
+    return dest

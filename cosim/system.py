@@ -1,60 +1,48 @@
-"""The backhoe system as plain data: FMU types, instances, parameters and connections.
+"""The backhoe system as plain data: instances, parameters, connections and coupling order.
 
-``build.py`` writes it as the SSP file ``BackhoeSystem.ssp`` (``SystemStructure.ssd`` plus the
-FMUs in ``resources/``); the co-simulation master reads that file back. The default parameter
-values are those of one thesis run (progressive load, VFF-PI-HP); :func:`run_parameters` gives
-the values of any scenario x controller.
+The build (:mod:`cosim.build`) writes it as the SSP file ``BackhoeSystem.ssp``: the default
+``SystemStructure.ssd`` holds the parameters of one thesis run (progressive load, VFF-PI-HP),
+and one variant ``<scenario>_<controller>.ssd`` per run of Table 8.1 (:func:`variant_name`),
+so that any SSP tool can run every experiment. The co-simulation master reads the same file.
+
+Coupling order (:data:`COUPLING_ORDER`, written into the SSD as an annotation): the order that
+reproduces the sampled-data loop of the monolithic reference with Gauss-Seidel coupling at the
+1 ms controller step:
+
+1. the controller: it samples at ``t`` (reference, strokes and pressures as they were at
+   ``t``) and its command acts over ``[t, t + h]``, as on the PLC;
+2. the trajectory, after the controller, so that the controller read the reference for ``t``;
+3. the four drives (command, supply pressure and piston motion at ``t``);
+4. the power unit (the drives' mean supply flow over the step);
+5. the load (tool motion at ``t``);
+6. the arm, last: it integrates the drives' and the load's *mean* forces over the step, i.e.
+   the impulse the oil and the load delivered.
+
+Measured (README): plain Jacobi coupling moves abrupt/P by 0.92 mm RMS against the reference,
+the trajectory before the controller by 0.049 mm on abrupt/VFF-PI-HP (0.0025 mm in this order).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
+from components.parameters.control import LAW_NAMES, SCENARIO_NAMES
 from components.parameters.hydraulics import DRIVE_NAMES
 
-from .scenarios import SCENARIOS, get_scenario
+from .scenarios import get_scenario
+from .ssp import ConnectionSpec, InstanceSpec
 
-FMU_TYPES: dict[str, str] = {
-    "HydraulicPowerUnit": "backhoe_hydraulic_power_unit.py",
-    "ValveCylinder": "backhoe_valve_cylinder.py",
-    "BackhoeMechanics": "backhoe_mechanics.py",
-    "Payload": "backhoe_payload.py",
-    "Trajectory": "backhoe_trajectory.py",
-    "Controller": "backhoe_controller.py",
-}
-"""FMU type (model identifier) -> wrapper script in ``fmus/`` (unique module names)."""
+SYSTEM_NAME = "BackhoeSystem"
+DEFAULT_RUN = ("progressive", "vff-pi-hp")
+COUPLING_ORDER = ("ctrl", "traj", *DRIVE_NAMES, "hpu", "load", "arm")
+STEP_SIZE = 1e-3
+"""Communication step of the system (s): the PLC's sample time."""
 
 
-@dataclass(frozen=True)
-class Instance:
-    name: str
-    fmu_type: str
-    parameters: dict
+def variant_name(scenario: str, controller: str) -> str:
+    """Name of the SSD variant of one run, e.g. ``abrupt_vff-pi-hp``."""
+    return f"{scenario}_{controller}"
 
 
-@dataclass(frozen=True)
-class Connection:
-    start: str  # "instance.variable" (an output)
-    end: str    # "instance.variable" (an input)
-
-    @property
-    def start_element(self) -> str:
-        return self.start.split(".", 1)[0]
-
-    @property
-    def start_connector(self) -> str:
-        return self.start.split(".", 1)[1]
-
-    @property
-    def end_element(self) -> str:
-        return self.end.split(".", 1)[0]
-
-    @property
-    def end_connector(self) -> str:
-        return self.end.split(".", 1)[1]
-
-
-def run_parameters(scenario: str = "progressive", controller: str = "vff-pi-hp") -> dict:
+def run_parameters(scenario: str = DEFAULT_RUN[0], controller: str = DEFAULT_RUN[1]) -> dict:
     """Parameter values per instance for one scenario x controller run."""
     sc = get_scenario(scenario)
     from components.trajectory import Trajectory
@@ -70,40 +58,46 @@ def run_parameters(scenario: str = "progressive", controller: str = "vff-pi-hp")
     return params
 
 
-def instances(scenario: str = "progressive", controller: str = "vff-pi-hp") -> list[Instance]:
+def instances(scenario: str = DEFAULT_RUN[0], controller: str = DEFAULT_RUN[1]
+              ) -> list[InstanceSpec]:
     """The nine instances of the system with the parameters of one run."""
     p = run_parameters(scenario, controller)
-    out = [Instance("hpu", "HydraulicPowerUnit", p["hpu"])]
-    out += [Instance(d, "ValveCylinder", p[d]) for d in DRIVE_NAMES]
-    out += [Instance("arm", "BackhoeMechanics", p["arm"]),
-            Instance("load", "Payload", p["load"]),
-            Instance("traj", "Trajectory", p["traj"]),
-            Instance("ctrl", "Controller", p["ctrl"])]
+    out = [InstanceSpec("hpu", "HydraulicPowerUnit", p["hpu"])]
+    out += [InstanceSpec(d, "ValveCylinder", p[d]) for d in DRIVE_NAMES]
+    out += [InstanceSpec("arm", "BackhoeMechanics", p["arm"]),
+            InstanceSpec("load", "Payload", p["load"]),
+            InstanceSpec("traj", "Trajectory", p["traj"]),
+            InstanceSpec("ctrl", "Controller", p["ctrl"])]
     return out
 
 
-def connections() -> list[Connection]:
+def connections() -> list[ConnectionSpec]:
     """Every connection of the system (output -> input)."""
-    c: list[Connection] = []
+    c = ConnectionSpec.of
+    out: list[ConnectionSpec] = []
     for d in DRIVE_NAMES:
-        c += [
-            Connection(f"ctrl.u_{d}", f"{d}.u"),
-            Connection("hpu.p_s", f"{d}.p_s"),
-            Connection(f"arm.x_{d}", f"{d}.x"),
-            Connection(f"arm.v_{d}", f"{d}.v"),
-            Connection(f"arm.f_hold_{d}", f"{d}.f_hold"),
-            Connection(f"{d}.f_mean", f"arm.f_{d}"),
-            Connection(f"{d}.q_s", f"hpu.q_{d}"),
-            Connection(f"arm.x_{d}", f"ctrl.x_{d}"),
+        out += [
+            c(f"ctrl.u_{d}", f"{d}.u"),
+            c("hpu.p_s", f"{d}.p_s"),
+            c(f"arm.x_{d}", f"{d}.x"),
+            c(f"arm.v_{d}", f"{d}.v"),
+            c(f"arm.f_hold_{d}", f"{d}.f_hold"),
+            c(f"{d}.f_mean", f"arm.f_{d}"),
+            c(f"{d}.q_s", f"hpu.q_{d}"),
+            c(f"arm.x_{d}", f"ctrl.x_{d}"),
         ]
-    c += [Connection(f"arm.{v}", f"load.{v}") for v in ("tool_x", "tool_y", "tool_vx", "tool_vy")]
-    c += [Connection("load.f_mean_x", "arm.f_tool_x"),
-          Connection("load.f_mean_y", "arm.f_tool_y"),
-          Connection("traj.x_ref", "ctrl.x_ref"), Connection("traj.v_ref", "ctrl.v_ref"),
-          Connection("dipper.p_a", "ctrl.p_a"), Connection("dipper.p_b", "ctrl.p_b"),
-          Connection("hpu.p_s", "ctrl.p_s")]
-    return c
+    out += [c(f"arm.{v}", f"load.{v}") for v in ("tool_x", "tool_y", "tool_vx", "tool_vy")]
+    out += [c("load.f_mean_x", "arm.f_tool_x"), c("load.f_mean_y", "arm.f_tool_y"),
+            c("traj.x_ref", "ctrl.x_ref"), c("traj.v_ref", "ctrl.v_ref"),
+            c("dipper.p_a", "ctrl.p_a"), c("dipper.p_b", "ctrl.p_b"),
+            c("hpu.p_s", "ctrl.p_s")]
+    return out
 
 
-__all__ = ["FMU_TYPES", "SCENARIOS", "Connection", "Instance", "connections", "instances",
-           "run_parameters"]
+def runs() -> list[tuple[str, str]]:
+    """Every scenario x controller of Table 8.1, in its order."""
+    return [(s, c) for s in SCENARIO_NAMES for c in LAW_NAMES]
+
+
+__all__ = ["COUPLING_ORDER", "DEFAULT_RUN", "STEP_SIZE", "SYSTEM_NAME", "connections",
+           "instances", "run_parameters", "runs", "variant_name"]

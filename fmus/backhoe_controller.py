@@ -1,14 +1,18 @@
 """Controller FMU: the rig's 1 kHz PLC (components.controllers).
 
 Parameter ``law``: ``p``, ``vff-pi-hp`` or ``3smc``; ``scenario`` selects the gains the thesis
-used (the PI gains +20 % in ``acceleration``, Chapter 8). The dipper tracks ``x_ref``; boom,
-extender and bucket are held at their strokes at initialisation.
+used (the PI gains +20 % in ``acceleration``, Chapter 8; :func:`law_params`). The dipper tracks
+``x_ref``; boom, extender and bucket are held at their strokes at initialisation.
 
 Timing (a sampled-data controller): the PLC samples at every multiple of ``sample_time``.
 ``doStep(t, H)`` takes the samples that fall in ``[t, t + H)`` with the inputs as set for
 ``t``, and its outputs are the command of the last sample, to be held by the valves from then
 on. A master that applies the command over the same step (as the PLC does) therefore steps
 this FMU first and passes its outputs on within the step (Gauss-Seidel order).
+
+Input ranges: strokes in [0, stroke] of their cylinder (up to 10 mm outside clamped: the
+compliant end stops of a mechanics model), pressures from -1 bar (vacuum) to the 350 bar
+ceiling of the drives.
 """
 
 from __future__ import annotations
@@ -18,26 +22,30 @@ import math
 from pythonfmu import Fmi2Causality as C
 from pythonfmu import Fmi2Variability as V
 
-from components.controllers import LAWS
-from components.parameters.control import CommonControlParams
+from components.controllers import make_controller
+from components.parameters.control import (
+    LAW_NAMES,
+    SCENARIO_NAMES,
+    CommonControlParams,
+    law_params,
+)
+from components.parameters.hydraulics import drive_params
 
-try:
-    from .backhoe_fmu_base import BackhoeSlave, choice
-except ImportError:
-    from backhoe_fmu_base import BackhoeSlave, choice
+from .backhoe_fmu_base import BackhoeSlave, choice
 
-CYL = ("boom", "dipper", "extender", "bucket")
-SCENARIOS = ("acceleration", "progressive", "abrupt")
-_OUT = tuple(f"u_{c}" for c in CYL)
+_STROKE = {d: drive_params(d).cylinder.stroke for d in ("boom", "dipper", "extender", "bucket")}
+_P_RANGE = (-1e5, 350e5)
+_TOL = 0.01
 
 
 class Controller(BackhoeSlave):
     description = ("1 kHz PLC of the CASE 580 rig: P, VFF-PI-HP or 3SMC tracking of the dipper "
                    "with holding control of boom, extender and bucket (thesis Chapters 6-8)")
 
-    output_dependencies = {n: () for n in _OUT}
+    output_dependencies = {"u_boom": (), "u_dipper": (), "u_extender": (), "u_bucket": ()}
     # the hold targets (and so every later command) come from the strokes at initialisation
-    initial_dependencies = {n: tuple(f"x_{c}" for c in CYL) for n in _OUT}
+    initial_dependencies = {n: ("x_boom", "x_dipper", "x_extender", "x_bucket")
+                            for n in ("u_boom", "u_dipper", "u_extender", "u_bucket")}
     rollback_on_bad_output = False  # commands are saturated to +-100 %: finite by construction
 
     def __init__(self, **kwargs):
@@ -47,43 +55,44 @@ class Controller(BackhoeSlave):
         self.sample_time = CommonControlParams().sample_time
         self.x_ref = 0.5
         self.v_ref = 0.0
-        for c in CYL:
-            setattr(self, f"x_{c}", 0.0)
+        self.x_boom = self.x_dipper = self.x_extender = self.x_bucket = 0.0
         self.p_a = 0.0
         self.p_b = 0.0
         self.p_s = 200e5
-        for n in _OUT:
-            setattr(self, n, 0.0)
+        self.u_boom = self.u_dipper = self.u_extender = self.u_bucket = 0.0
         self.model = None
         self._next = 0
-        self.add_string_parameter("law", "control law: p, vff-pi-hp or 3smc")
-        self.add_string_parameter("scenario", "gain set: acceleration, progressive or abrupt")
-        self.add_real("sample_time", C.parameter, "s", "PLC sample time")
-        self.add_real("x_ref", C.input, "m", "dipper reference stroke")
+        self.add_string_parameter("law", "control law: " + ", ".join(LAW_NAMES))
+        self.add_string_parameter("scenario", "gain set: " + ", ".join(SCENARIO_NAMES))
+        self.add_real("sample_time", C.parameter, "s", "PLC sample time", limits=(1e-6, 1.0))
+        self.add_real("x_ref", C.input, "m", "dipper reference stroke",
+                      limits=(0.0, _STROKE["dipper"]), clamp=_TOL)
         self.add_real("v_ref", C.input, "m/s", "dipper reference velocity")
-        for c in CYL:
-            self.add_real(f"x_{c}", C.input, "m", f"measured {c} stroke (quantised inside)")
-        self.add_real("p_a", C.input, "Pa", "dipper piston-side pressure")
-        self.add_real("p_b", C.input, "Pa", "dipper rod-side pressure")
-        self.add_real("p_s", C.input, "Pa", "supply pressure")
-        for c in CYL:
-            self.add_real(f"u_{c}", C.output, "%", f"{c} valve command",
-                          variability=V.discrete)
+        self.add_real("x_boom", C.input, "m", "measured boom stroke (quantised inside)",
+                      limits=(0.0, _STROKE["boom"]), clamp=_TOL)
+        self.add_real("x_dipper", C.input, "m", "measured dipper stroke (quantised inside)",
+                      limits=(0.0, _STROKE["dipper"]), clamp=_TOL)
+        self.add_real("x_extender", C.input, "m", "measured extender stroke (quantised inside)",
+                      limits=(0.0, _STROKE["extender"]), clamp=_TOL)
+        self.add_real("x_bucket", C.input, "m", "measured bucket stroke (quantised inside)",
+                      limits=(0.0, _STROKE["bucket"]), clamp=_TOL)
+        self.add_real("p_a", C.input, "Pa", "dipper piston-side pressure", limits=_P_RANGE,
+                      clamp=1e5, nominal=100e5)
+        self.add_real("p_b", C.input, "Pa", "dipper rod-side pressure", limits=_P_RANGE,
+                      clamp=1e5, nominal=100e5)
+        self.add_real("p_s", C.input, "Pa", "supply pressure", limits=(0.0, _P_RANGE[1]),
+                      clamp=1e5, nominal=200e5)
+        for name, what in (("u_boom", "boom"), ("u_dipper", "dipper"),
+                           ("u_extender", "extender"), ("u_bucket", "bucket")):
+            self.add_real(name, C.output, "%", f"{what} valve command", variability=V.discrete,
+                          limits=(-100.0, 100.0))
 
     def initialize(self) -> None:
-        # the scenario module lives in cosim/, which the FMU does not carry: build the gains here
-        from components.controllers import make_controller
-        from components.parameters.control import PParams, SmcParams, VffPiHpParams
-
-        law = choice("law", self.law, LAWS)
-        choice("scenario", self.scenario, SCENARIOS)
-        if law == "p":
-            params = PParams(sample_time=self.sample_time)
-        elif law == "vff-pi-hp":
-            params = VffPiHpParams.for_scenario(self.scenario, sample_time=self.sample_time)
-        else:
-            params = SmcParams(sample_time=self.sample_time)
-        x0 = [float(getattr(self, f"x_{c}")) for c in CYL]
+        law = choice("law", self.law, LAW_NAMES)
+        scenario = choice("scenario", self.scenario, SCENARIO_NAMES)
+        params = law_params(law, scenario, sample_time=self.sample_time)
+        x0 = [float(self.x_boom), float(self.x_dipper), float(self.x_extender),
+              float(self.x_bucket)]
         self.model = make_controller(law, params, x_hold=x0)
         self.model.reset(x0)
         self._next = math.ceil(self.time / self.sample_time - 1e-9)

@@ -1,25 +1,35 @@
-"""Common base of the project's pythonfmu slaves: units, true dependencies, checked stepping.
+"""Common base of the project's pythonfmu slaves: units, ranges, dependencies, checked stepping.
 
 Every FMU type of ``fmus/`` subclasses :class:`BackhoeSlave`. The wrappers stay thin: they declare
-variables (with unit and description) and call ``components/``. This base adds what pythonfmu 0.7
-lacks or gets wrong:
+variables (with unit, description and physical range) and call ``components/``. This base adds
+what pythonfmu 0.7 lacks:
 
-- **Units.** pythonfmu's ``Real`` has no unit; :class:`UnitReal` writes ``unit="..."`` and
-  :meth:`BackhoeSlave.to_xml` adds the matching ``<UnitDefinitions>`` (SI base-unit exponents).
-- **ModelStructure.** pythonfmu lists the outputs without ``dependencies`` and writes no
-  ``<InitialUnknowns>``, so fmpy's validation fails and importers must assume every output depends
-  on every input. Each wrapper declares its true direct dependencies
-  (:attr:`BackhoeSlave.output_dependencies`; an empty tuple means "depends on no input") and the
-  unknowns of initialisation (:attr:`BackhoeSlave.initial_dependencies`), and :meth:`to_xml`
-  writes them.
-- **Errors.** :meth:`do_step` checks the step size and every real input for finiteness, calls the
-  wrapper's :meth:`step`, and turns an :class:`InputRangeError` (or any ``ValueError``) into an
-  error-level FMI log message naming the instance, the variable, the value and the time, and a
-  failed step. pythonfmu 0.7 reports a failed ``do_step`` as ``fmi2Discard``; the FMU state is
-  then unchanged, so the master may roll back or stop. Outputs are never NaN: a step that would
-  produce a non-finite output fails instead and leaves the outputs as they were.
-  Bad parameters fail :meth:`exit_initialization_mode` with a message naming them (pythonfmu
-  reports an exception there as ``fmi2Fatal``).
+- **Units and ranges.** :class:`UnitReal` writes ``unit``, ``min``, ``max`` and ``nominal``;
+  :meth:`BackhoeSlave.to_xml` adds the matching ``<UnitDefinitions>`` (SI base-unit exponents
+  and factors, e.g. rev/min).
+- **ModelStructure.** Each wrapper declares the true direct dependencies of its outputs
+  (:attr:`BackhoeSlave.output_dependencies`; an empty tuple means "depends on no input") and
+  those of the unknowns of initialisation (:attr:`BackhoeSlave.initial_dependencies`), and
+  :meth:`to_xml` writes ``<Outputs>`` and ``<InitialUnknowns>`` with them.
+- **FMI 2.0 initialisation.** In Initialization Mode every output read returns the value the
+  FMU would have after ``fmi2ExitInitializationMode`` for the parameters and inputs set so far:
+  the component is (re)built lazily when an output is read after a value was set. So any master
+  order works: all instances in Initialization Mode at once, inputs set in any order, outputs
+  read, transferred and read again (libcosim iterates exactly so). A read whose parameters or
+  inputs cannot be initialised yet returns the previous values with a warning; leaving
+  Initialization Mode with them fails with the reason.
+- **Input ranges.** An input declared with ``limits=(lo, hi)`` and ``clamp=tol`` that lies up to
+  ``tol`` outside ``[lo, hi]`` (a stroke a few micrometres past an end stop of a compliant
+  mechanics model, a command a little past saturation) is clamped into the range, with a
+  warning the first time and a count at ``fmi2Terminate``. Non-finite inputs and inputs beyond
+  the tolerance fail the step with an error naming the instance, variable, value, range and
+  time.
+- **Errors.** :meth:`do_step` checks the step size and the inputs, calls the wrapper's
+  :meth:`step`, and turns an :class:`InputRangeError` (or any ``ValueError``) into an
+  error-level FMI log message and a failed step (``fmi2Discard``): the state and the outputs are
+  then as before the call, and the instance steps again as soon as good inputs are set. A step
+  that would produce a non-finite output fails the same way. Bad parameters fail
+  :meth:`exit_initialization_mode` (``fmi2Error``) with a message naming them.
 - **FMU state.** ``canGetAndSetFMUstate`` is implemented: :meth:`_get_fmu_state` stores the
   variable values and the component's own state, :meth:`_set_fmu_state` restores both.
 """
@@ -36,46 +46,49 @@ from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
 from components.errors import InputRangeError, ParameterError
 
-#: SI base-unit exponents of every unit the FMUs use (kg, m, s), for <UnitDefinitions>.
-UNITS: dict[str, dict[str, int]] = {
+#: SI base-unit exponents (kg, m, s, rad) and factor of every unit the FMUs use.
+UNITS: dict[str, dict[str, float]] = {
     "Pa": {"kg": 1, "m": -1, "s": -2},
     "m3/s": {"m": 3, "s": -1},
     "m3": {"m": 3},
+    "m3/rev": {"m": 3, "rad": -1, "factor": 1.0 / (2.0 * math.pi)},
+    "rev/min": {"rad": 1, "s": -1, "factor": 2.0 * math.pi / 60.0},
     "m": {"m": 1},
     "m/s": {"m": 1, "s": -1},
     "m/s2": {"m": 1, "s": -2},
     "m/s3": {"m": 1, "s": -3},
     "N": {"kg": 1, "m": 1, "s": -2},
     "s": {"s": 1},
-    "rad": {},
-    "%": {},
+    "rad": {"rad": 1},
+    "%": {"factor": 0.01},
     "1": {},
     "Hz": {"s": -1},
     "1/Pa": {"kg": -1, "m": 1, "s": 2},
     "1/(Pa.s)": {"kg": -1, "m": 1, "s": 1},
     "m3/(Pa.s)": {"kg": -1, "m": 4, "s": 1},
-    "%/m": {"m": -1},
-    "%/(m.s)": {"m": -1, "s": -1},
-    "%.s/Pa": {"kg": -1, "m": 1, "s": 3},
-    "%/(m/s)": {"m": -1, "s": 1},
 }
-
-_PERCENT_FACTOR = {"%": 0.01}
 
 
 class UnitReal(Real):
-    """A pythonfmu ``Real`` that also writes its unit."""
+    """A pythonfmu ``Real`` that also writes its unit, ``min``/``max`` and ``nominal``."""
 
-    def __init__(self, name: str, unit: str, **kwargs):
+    def __init__(self, name: str, unit: str, limits: tuple[float | None, float | None] = (None,
+                 None), nominal: float | None = None, **kwargs):
         if unit not in UNITS:
             raise ValueError(f"variable {name}: unit {unit!r} not in UNITS")
         super().__init__(name, **kwargs)
         self.unit = unit
+        self.limits = limits
+        self.nominal = nominal
 
     def to_xml(self) -> Element:
         node = super().to_xml()
         real = node.find("Real")
         real.set("unit", self.unit)
+        for key, value in (("min", self.limits[0]), ("max", self.limits[1]),
+                           ("nominal", self.nominal)):
+            if value is not None:
+                real.set(key, f"{value:.16g}")
         return node
 
 
@@ -103,25 +116,48 @@ class BackhoeSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self._inputs: list[str] = []
         self._outputs: list[str] = []
+        self._ranges: dict[str, tuple[float, float, float]] = {}
+        self._checked: tuple[tuple[str, float, float, float], ...] = ()
+        self._clamped: dict[str, list[float]] = {}   # name -> [count, largest excess]
+        self._output_vrs: frozenset[int] = frozenset()
+        self._in_init = False
+        self._init_stale = True   # a value was set since the component was last built
         self._initialized = False
         self.time = 0.0
 
     # ------------------------------------------------------------------ declaration
     def add_real(self, name: str, causality: Fmi2Causality, unit: str, description: str,
                  variability: Fmi2Variability | None = None,
-                 initial: Fmi2Initial | None = None) -> None:
-        """Register the attribute ``name`` (already set in ``__init__``) as a Real variable."""
+                 initial: Fmi2Initial | None = None, *,
+                 limits: tuple[float | None, float | None] = (None, None),
+                 clamp: float = 0.0, nominal: float | None = None) -> None:
+        """Register the attribute ``name`` (already set in ``__init__``) as a Real variable.
+
+        ``limits`` are the declared ``min``/``max``; for an input, values up to ``clamp``
+        outside them are clamped with a warning and values further out fail the step.
+        """
         if variability is None:
             variability = (Fmi2Variability.fixed if causality == Fmi2Causality.parameter
                            else Fmi2Variability.continuous)
         if causality == Fmi2Causality.output and initial is None:
             initial = Fmi2Initial.calculated
-        self.register_variable(UnitReal(name, unit, causality=causality, variability=variability,
-                                        description=description, initial=initial))
+        self.register_variable(UnitReal(name, unit, limits, nominal, causality=causality,
+                                        variability=variability, description=description,
+                                        initial=initial))
         if causality == Fmi2Causality.input:
             self._inputs.append(name)
+            lo, hi = limits
+            self._ranges[name] = (-math.inf if lo is None else lo,
+                                  math.inf if hi is None else hi, float(clamp))
         elif causality == Fmi2Causality.output:
             self._outputs.append(name)
+
+    def set_input_range(self, name: str, lo: float, hi: float) -> None:
+        """Narrow the run-time range of input ``name`` (e.g. to the selected drive's stroke);
+        the declared ``min``/``max`` stay as they are."""
+        _, _, tol = self._ranges[name]
+        self._ranges[name] = (lo, hi, tol)
+        self._checked = ()
 
     def register_variable(self, var, nested: bool = True) -> None:
         super().register_variable(var, nested)
@@ -139,10 +175,16 @@ class BackhoeSlave(Fmi2Slave):
             tables = ({vr: v.name for vr, v in reals.items()},
                       {vr: v.name for vr, v in reals.items() if v.setter is not None})
             self._real_attrs = tables
+            self._output_vrs = frozenset(vr for vr, v in reals.items()
+                                         if v.causality == Fmi2Causality.output)
         return tables
 
     def get_real(self, vrs):
         table = self._real_tables()[0]
+        if self._in_init and self._init_stale and not self._output_vrs.isdisjoint(vrs):
+            self._initialize_outputs()
+        if self._initialized:
+            self.on_read(vrs)
         try:
             return [float(getattr(self, table[vr])) for vr in vrs]
         except KeyError:
@@ -150,11 +192,16 @@ class BackhoeSlave(Fmi2Slave):
 
     def set_real(self, vrs, values):
         table = self._real_tables()[1]
+        self._init_stale = True
         if all(vr in table for vr in vrs):
             for vr, value in zip(vrs, values, strict=True):
                 setattr(self, table[vr], value)
         else:
             super().set_real(vrs, values)
+
+    def set_string(self, vrs, values):
+        self._init_stale = True
+        super().set_string(vrs, values)
 
     def add_string_parameter(self, name: str, description: str) -> None:
         """Register the string attribute ``name`` as a fixed parameter."""
@@ -172,9 +219,8 @@ class BackhoeSlave(Fmi2Slave):
             units = Element("UnitDefinitions")
             for u in used:
                 unit = SubElement(units, "Unit", name=u)
-                attrs = {k: str(e) for k, e in UNITS[u].items()}
-                if u in _PERCENT_FACTOR:
-                    attrs["factor"] = str(_PERCENT_FACTOR[u])
+                attrs = {k: (f"{e:.16g}" if k == "factor" else str(int(e)))
+                         for k, e in UNITS[u].items()}
                 SubElement(unit, "BaseUnit", attrs)
             pos = list(root).index(root.find("CoSimulation")) + 1
             root.insert(pos, units)
@@ -204,16 +250,42 @@ class BackhoeSlave(Fmi2Slave):
     # ------------------------------------------------------------------ life cycle
     def setup_experiment(self, start_time: float, stop_time, tolerance) -> None:
         self.time = float(start_time)
+        self._init_stale = True
+
+    def enter_initialization_mode(self) -> None:
+        self._in_init = True
+        self._init_stale = True
+
+    def _build(self) -> None:
+        self.check_inputs(self.time)
+        self.initialize()
+        self._init_stale = False
+        self._initialized = True
+
+    def _initialize_outputs(self) -> None:
+        """The outputs for the values set so far (a read in Initialization Mode)."""
+        try:
+            self._build()
+        except (ParameterError, InputRangeError, ValueError, TypeError, ArithmeticError) as exc:
+            self.log(f"{self.instance_name}: outputs not yet computable for the values set so "
+                     f"far ({exc}); returning the previous values", Fmi2Status.warning)
 
     def exit_initialization_mode(self) -> None:
-        """Build the component from the parameters and start it from the initial inputs."""
+        """Build the component from the parameters and initial inputs (if not yet done)."""
         try:
-            self.check_inputs(self.time)
-            self.initialize()
-        except (ParameterError, InputRangeError, ValueError, TypeError) as exc:
+            if self._init_stale or not self._initialized:
+                self._build()
+        except (ParameterError, InputRangeError, ValueError, TypeError, ArithmeticError) as exc:
             self.log(f"{self.instance_name}: initialisation failed: {exc}", Fmi2Status.error)
             raise
-        self._initialized = True
+        self._in_init = False
+
+    def terminate(self) -> None:
+        for name, (count, excess) in self._clamped.items():
+            lo, hi, _ = self._ranges[name]
+            self.log(f"{self.instance_name}: input {name} was clamped into [{lo:.6g}, {hi:.6g}] "
+                     f"in {int(count)} step(s), at most {excess:.3g} outside",
+                     Fmi2Status.warning)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
@@ -242,12 +314,39 @@ class BackhoeSlave(Fmi2Slave):
         return True
 
     def check_inputs(self, t: float) -> None:
-        """Raise :class:`InputRangeError` naming the first non-finite real input."""
+        """Check every real input: finite, and inside its range up to the clamp tolerance.
+
+        Values inside the tolerance band are clamped (attribute updated); anything else raises
+        :class:`InputRangeError` naming the variable, value and range.
+        """
+        checked = self._checked
+        if not checked:
+            checked = self._checked = tuple((n, *self._ranges[n]) for n in self._inputs)
         isfinite = math.isfinite
-        for name in self._inputs:
+        for name, lo, hi, tol in checked:
             value = getattr(self, name)
             if not isfinite(value):
                 raise InputRangeError(f"input {name} = {value!r} is not finite")
+            if value < lo or value > hi:
+                excess = lo - value if value < lo else value - hi
+                if excess > tol:
+                    raise InputRangeError(f"input {name} = {value!r} outside [{lo:.6g}, "
+                                          f"{hi:.6g}] by more than {tol:.3g}")
+                self._clamp(name, value, min(max(value, lo), hi), excess)
+
+    def _clamp(self, name: str, value: float, clamped: float, excess: float) -> None:
+        record = self._clamped.get(name)
+        if record is None:
+            self._clamped[name] = [1, excess]
+            lo, hi, tol = self._ranges[name]
+            self.log(f"{self.instance_name} at t = {self.time:.6g} s: input {name} = {value!r} "
+                     f"clamped to {clamped!r} (range [{lo:.6g}, {hi:.6g}], tolerance {tol:.3g}; "
+                     "further clamps are counted and reported at fmi2Terminate)",
+                     Fmi2Status.warning)
+        else:
+            record[0] += 1
+            record[1] = max(record[1], excess)
+        setattr(self, name, clamped)
 
     # ------------------------------------------------------------------ to implement
     def initialize(self) -> None:
@@ -256,6 +355,10 @@ class BackhoeSlave(Fmi2Slave):
     def step(self, t: float, h: float) -> None:
         """Advance the component from ``t`` by ``h`` and update the outputs."""
         raise NotImplementedError
+
+    def on_read(self, vrs) -> None:
+        """Update outputs that depend directly on inputs before ``vrs`` are read (a wrapper
+        with direct feedthrough computes them here; never with non-finite inputs)."""
 
     def model_state(self) -> Any:
         """The component's own state as plain data (for FMU get/set state)."""
@@ -268,14 +371,14 @@ class BackhoeSlave(Fmi2Slave):
     def _get_fmu_state(self) -> dict[str, Any]:
         return {"vars": {v.name: v.getter() for v in self.vars.values()},
                 "model": self.model_state(), "time": self.time,
-                "initialized": self._initialized}
+                "flags": (self._initialized, self._in_init, self._init_stale)}
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         for v in self.vars.values():
             if v.name in state["vars"] and v.setter is not None:
                 v.setter(state["vars"][v.name])
         self.time = state["time"]
-        self._initialized = state["initialized"]
+        self._initialized, self._in_init, self._init_stale = state["flags"]
         if state["model"] is not None:
             self.set_model_state(state["model"])
 
@@ -286,5 +389,3 @@ def choice(name: str, value: str, choices) -> str:
         raise ParameterError(f"parameter {name} = {value!r}; expected one of "
                              f"{', '.join(choices)}")
     return value
-
-

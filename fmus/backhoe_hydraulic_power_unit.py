@@ -15,10 +15,7 @@ from components.errors import ParameterError
 from components.parameters.hydraulics import PowerUnitParams
 from components.power_unit import PowerUnit
 
-try:
-    from .backhoe_fmu_base import BackhoeSlave
-except ImportError:
-    from backhoe_fmu_base import BackhoeSlave
+from .backhoe_fmu_base import BackhoeSlave
 
 _LOADS = ("q_boom", "q_dipper", "q_extender", "q_bucket")
 _PARAMS = ("v_control", "c_leak", "k_p", "k_i", "f_swash", "zeta_swash", "displacement",
@@ -36,46 +33,63 @@ class HydraulicPowerUnit(BackhoeSlave):
         super().__init__(**kwargs)
         d = PowerUnitParams()
         self.p_cmd = d.p_cmd
-        for name in _PARAMS:
-            setattr(self, name, getattr(d, name))
+        self.v_control = d.v_control
+        self.c_leak = d.c_leak
+        self.k_p = d.k_p
+        self.k_i = d.k_i
+        self.f_swash = d.f_swash
+        self.zeta_swash = d.zeta_swash
+        self.displacement = d.displacement
+        self.speed = d.speed
+        self.p_relief = d.p_relief
         self.h_max = 0.25e-3
-        for name in _LOADS:
-            setattr(self, name, 0.0)
+        self.q_boom = self.q_dipper = self.q_extender = self.q_bucket = 0.0
         self.p_s = d.p_cmd
         self.q_pump = 0.0
         self.swash = 0.0
         self.model: PowerUnit | None = None
         self.add_real("p_cmd", C.parameter, "Pa", "pressure command of the compensator (eq. 2.49)",
-                      variability=V.tunable)
-        units = {"v_control": "m3", "c_leak": "m3/(Pa.s)", "k_p": "1/Pa", "k_i": "1/(Pa.s)",
-                 "f_swash": "Hz", "zeta_swash": "1", "displacement": "m3", "speed": "1",
-                 "p_relief": "Pa"}
-        docs = {
-            "v_control": "control volume between pump and valves (Table 3.5)",
-            "c_leak": "leakage coefficient of the control volume (reading of Table 3.5)",
-            "k_p": "proportional gain of the pressure compensator (eq. 2.49 reading)",
-            "k_i": "integral gain of the pressure compensator (stroking-piston integration)",
-            "f_swash": "swash-plate eigenfrequency (eq. 2.50, reading of Table 3.5)",
-            "zeta_swash": "swash-plate damping ratio (eq. 2.50, reading of Table 3.5)",
-            "displacement": "pump displacement per revolution (eq. 2.47), m3/rev",
-            "speed": "motor speed in rev/min (eq. 2.47)",
-            "p_relief": "main relief valve cracking pressure",
-        }
-        for name in _PARAMS:
-            self.add_real(name, C.parameter, units[name], docs[name])
-        self.add_real("h_max", C.parameter, "s", "longest internal sub-step")
-        for name in _LOADS:
-            self.add_real(name, C.input, "m3/s", f"flow drawn from supply by the {name[2:]} drive")
-        self.add_real("p_s", C.output, "Pa", "supply pressure")
-        self.add_real("q_pump", C.output, "m3/s", "mean pump flow over the step")
-        self.add_real("swash", C.output, "1", "relative swash-plate angle, 0..1")
+                      variability=V.tunable, limits=(0.0, d.p_ceiling), nominal=200e5)
+        self.add_real("v_control", C.parameter, "m3",
+                      "control volume between pump and valves (Table 3.5)", limits=(0.0, None))
+        self.add_real("c_leak", C.parameter, "m3/(Pa.s)",
+                      "leakage coefficient of the control volume (reading of Table 3.5)",
+                      limits=(0.0, None))
+        self.add_real("k_p", C.parameter, "1/Pa",
+                      "proportional gain of the pressure compensator (eq. 2.49 reading)")
+        self.add_real("k_i", C.parameter, "1/(Pa.s)",
+                      "integral gain of the pressure compensator (stroking-piston integration)")
+        self.add_real("f_swash", C.parameter, "Hz",
+                      "swash-plate eigenfrequency (eq. 2.50, reading of Table 3.5)",
+                      limits=(0.0, None))
+        self.add_real("zeta_swash", C.parameter, "1",
+                      "swash-plate damping ratio (eq. 2.50, reading of Table 3.5)",
+                      limits=(0.0, None))
+        self.add_real("displacement", C.parameter, "m3/rev",
+                      "pump displacement per revolution (eq. 2.47)", limits=(0.0, None))
+        self.add_real("speed", C.parameter, "rev/min", "motor speed (eq. 2.47)",
+                      limits=(0.0, None))
+        self.add_real("p_relief", C.parameter, "Pa", "main relief valve cracking pressure",
+                      limits=(0.0, d.p_ceiling))
+        self.add_real("h_max", C.parameter, "s", "longest internal sub-step",
+                      limits=(1e-7, 1.0))
+        for name, what in (("q_boom", "boom"), ("q_dipper", "dipper"),
+                           ("q_extender", "extender"), ("q_bucket", "bucket")):
+            self.add_real(name, C.input, "m3/s", f"flow drawn from supply by the {what} drive",
+                          nominal=1e-3)
+        self.add_real("p_s", C.output, "Pa", "supply pressure", limits=(0.0, d.p_ceiling),
+                      nominal=200e5)
+        self.add_real("q_pump", C.output, "m3/s", "mean pump flow over the step",
+                      nominal=1e-3)
+        self.add_real("swash", C.output, "1", "relative swash-plate angle, 0..1",
+                      limits=(0.0, 1.0))
 
     def _params(self) -> PowerUnitParams:
         return PowerUnitParams().replace(p_cmd=self.p_cmd,
                                          **{n: getattr(self, n) for n in _PARAMS})
 
     def _q_load(self) -> float:
-        return sum(getattr(self, n) for n in _LOADS)
+        return self.q_boom + self.q_dipper + self.q_extender + self.q_bucket
 
     def initialize(self) -> None:
         self.model = PowerUnit(self._params(), h_max=self.h_max)

@@ -3,32 +3,36 @@
 Inputs: the four cylinder forces and the external force on the tool point. Outputs: strokes and
 stroke velocities, joint coordinates, tool point position and velocity, and ``f_hold_*``: the
 cylinder forces that would hold the arm at rest at its present posture under the present tool
-force (``G(x) - J_t(x)^T f_tool``). The drives read ``f_hold_*`` in initialisation to start at
-the pressures that hold the static load, so the system starts without a jolt.
+force (:func:`components.mechanics.holding_forces`). The drives read ``f_hold_*`` in
+initialisation to start at the pressures that hold the static load, so the system starts
+without a jolt. ``f_hold_*`` depend directly on the tool force and are computed when read;
+with a non-finite tool force they keep their last values (the next step reports the input).
+
+Strokes: the end stops are compliant (``EndStopParams``), so a stroke may pass a stop by a few
+millimetres under large forces; the declared range of ``x_*`` is the valid range of the model,
+the stops widened by ``EndStopParams.margin``.
 
 Step: ``ceil(H / max_substep)`` ROS2 sub-steps (default one per 1 ms), forces held.
 """
 
 from __future__ import annotations
 
+import math
+
 from pythonfmu import Fmi2Causality as C
 
 from components.errors import InputRangeError
 from components.mechanics import Arm
-from components.mechanics.dynamics import terms
 from components.parameters.mechanics import ArmParams, IntegrationParams
 
-try:
-    from .backhoe_fmu_base import BackhoeSlave
-except ImportError:
-    from backhoe_fmu_base import BackhoeSlave
+from .backhoe_fmu_base import BackhoeSlave
 
-CYL = ("boom", "dipper", "extender", "bucket")
-_FORCES = tuple(f"f_{c}" for c in CYL)
+_VALID = ArmParams().valid_range
+_STATE_OUT = ("x_boom", "x_dipper", "x_extender", "x_bucket",
+              "v_boom", "v_dipper", "v_extender", "v_bucket",
+              "theta1", "theta2", "d3", "theta4", "tool_x", "tool_y", "tool_vx", "tool_vy")
+_HOLD = ("f_hold_boom", "f_hold_dipper", "f_hold_extender", "f_hold_bucket")
 _TOOL_F = ("f_tool_x", "f_tool_y")
-_STATE_OUT = (tuple(f"x_{c}" for c in CYL) + tuple(f"v_{c}" for c in CYL)
-              + ("theta1", "theta2", "d3", "theta4", "tool_x", "tool_y", "tool_vx", "tool_vy"))
-_HOLD = tuple(f"f_hold_{c}" for c in CYL)
 
 
 class BackhoeMechanics(BackhoeSlave):
@@ -40,25 +44,45 @@ class BackhoeMechanics(BackhoeSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        x0 = Arm.DEFAULT_X0
-        for c, x in zip(CYL, x0, strict=True):
-            setattr(self, f"x0_{c}", float(x))
+        self.x0_boom, self.x0_dipper, self.x0_extender, self.x0_bucket = Arm.DEFAULT_X0
         self.max_substep = IntegrationParams().max_substep
-        for n in _FORCES + _TOOL_F + _STATE_OUT + _HOLD:
-            setattr(self, n, 0.0)
+        self.f_boom = self.f_dipper = self.f_extender = self.f_bucket = 0.0
+        self.f_tool_x = self.f_tool_y = 0.0
+        self.x_boom, self.x_dipper, self.x_extender, self.x_bucket = Arm.DEFAULT_X0
+        self.v_boom = self.v_dipper = self.v_extender = self.v_bucket = 0.0
+        self.theta1 = self.theta2 = self.d3 = self.theta4 = 0.0
+        self.tool_x = self.tool_y = self.tool_vx = self.tool_vy = 0.0
+        self.f_hold_boom = self.f_hold_dipper = self.f_hold_extender = self.f_hold_bucket = 0.0
         self.model: Arm | None = None
-        for c in CYL:
-            self.add_real(f"x0_{c}", C.parameter, "m", f"initial stroke of the {c} cylinder")
-        self.add_real("max_substep", C.parameter, "s", "longest internal sub-step")
-        for c in CYL:
-            self.add_real(f"f_{c}", C.input, "N", f"{c} cylinder force on the mechanism, "
-                          "positive extending")
-        self.add_real("f_tool_x", C.input, "N", "external force on the tool point, x (base frame)")
-        self.add_real("f_tool_y", C.input, "N", "external force on the tool point, y (base frame)")
-        for c in CYL:
-            self.add_real(f"x_{c}", C.output, "m", f"{c} stroke from fully retracted")
-        for c in CYL:
-            self.add_real(f"v_{c}", C.output, "m/s", f"{c} stroke velocity")
+
+        (b, d, e, k) = _VALID
+        self.add_real("x0_boom", C.parameter, "m", "initial stroke of the boom cylinder",
+                      limits=b)
+        self.add_real("x0_dipper", C.parameter, "m", "initial stroke of the dipper cylinder",
+                      limits=d)
+        self.add_real("x0_extender", C.parameter, "m",
+                      "initial stroke of the extender cylinder", limits=e)
+        self.add_real("x0_bucket", C.parameter, "m", "initial stroke of the bucket cylinder",
+                      limits=k)
+        self.add_real("max_substep", C.parameter, "s", "longest internal sub-step",
+                      limits=(1e-6, 0.01))
+        for name, what in (("f_boom", "boom"), ("f_dipper", "dipper"),
+                           ("f_extender", "extender"), ("f_bucket", "bucket")):
+            self.add_real(name, C.input, "N", f"{what} cylinder force on the mechanism, "
+                          "positive extending", nominal=1e5)
+        self.add_real("f_tool_x", C.input, "N", "external force on the tool point, x (base frame)",
+                      nominal=1e3)
+        self.add_real("f_tool_y", C.input, "N", "external force on the tool point, y (base frame)",
+                      nominal=1e3)
+        self.add_real("x_boom", C.output, "m", "boom stroke from fully retracted", limits=b)
+        self.add_real("x_dipper", C.output, "m", "dipper stroke from fully retracted", limits=d)
+        self.add_real("x_extender", C.output, "m", "extender stroke from fully retracted",
+                      limits=e)
+        self.add_real("x_bucket", C.output, "m", "bucket stroke from fully retracted", limits=k)
+        self.add_real("v_boom", C.output, "m/s", "boom stroke velocity")
+        self.add_real("v_dipper", C.output, "m/s", "dipper stroke velocity")
+        self.add_real("v_extender", C.output, "m/s", "extender stroke velocity")
+        self.add_real("v_bucket", C.output, "m/s", "bucket stroke velocity")
         self.add_real("theta1", C.output, "rad", "boom joint angle (Table 2.1)")
         self.add_real("theta2", C.output, "rad", "dipper joint angle (Table 2.1)")
         self.add_real("d3", C.output, "m", "extender prismatic joint (Table 2.1)")
@@ -67,19 +91,23 @@ class BackhoeMechanics(BackhoeSlave):
         self.add_real("tool_y", C.output, "m", "tool point y in the base frame")
         self.add_real("tool_vx", C.output, "m/s", "tool point velocity x")
         self.add_real("tool_vy", C.output, "m/s", "tool point velocity y")
-        for c in CYL:
-            self.add_real(f"f_hold_{c}", C.output, "N",
-                          f"{c} cylinder force that holds the arm at rest here (static load)")
-        self._hold_vrs = {v.value_reference for v in self.vars.values() if v.name in _HOLD}
+        for name, what in (("f_hold_boom", "boom"), ("f_hold_dipper", "dipper"),
+                           ("f_hold_extender", "extender"), ("f_hold_bucket", "bucket")):
+            self.add_real(name, C.output, "N", f"{what} cylinder force that holds the arm at "
+                          "rest here (static load)", nominal=1e5)
+        self._hold_vrs = frozenset(v.value_reference for v in self.vars.values()
+                                   if v.name in _HOLD)
 
     def initialize(self) -> None:
         params = ArmParams().replace(integration=IntegrationParams(max_substep=self.max_substep))
-        x0 = [getattr(self, f"x0_{c}") for c in CYL]
+        x0 = (self.x0_boom, self.x0_dipper, self.x0_extender, self.x0_bucket)
         self.model = Arm(params, x0=x0)
         self._publish()
+        self._publish_hold()
 
     def step(self, t: float, h: float) -> None:
-        f = tuple(float(getattr(self, n)) for n in _FORCES)
+        f = (float(self.f_boom), float(self.f_dipper), float(self.f_extender),
+             float(self.f_bucket))
         ft = (float(self.f_tool_x), float(self.f_tool_y))
         if not h <= 1.0:
             raise InputRangeError(f"step size {h} s is longer than the 1 s the arm accepts")
@@ -87,21 +115,22 @@ class BackhoeMechanics(BackhoeSlave):
         self._publish()
 
     def _publish(self) -> None:
-        m = self.model
-        for name, value in zip(_STATE_OUT, m.outputs(), strict=True):
-            setattr(self, name, value)
+        (self.x_boom, self.x_dipper, self.x_extender, self.x_bucket,
+         self.v_boom, self.v_dipper, self.v_extender, self.v_bucket,
+         self.theta1, self.theta2, self.d3, self.theta4,
+         self.tool_x, self.tool_y, self.tool_vx, self.tool_vy) = self.model.outputs()
 
     def _publish_hold(self) -> None:
-        _, _, g, jt = terms(self.model._am.dm, *self.model.get_state()[:4], 0.0, 0.0, 0.0, 0.0)
-        fx, fy = float(self.f_tool_x), float(self.f_tool_y)
-        for i, name in enumerate(_HOLD):
-            setattr(self, name, g[i] - (jt[i][0] * fx + jt[i][1] * fy))
+        ft = (float(self.f_tool_x), float(self.f_tool_y))
+        if not (math.isfinite(ft[0]) and math.isfinite(ft[1])):
+            return  # keep the last values; doStep rejects the input
+        (self.f_hold_boom, self.f_hold_dipper, self.f_hold_extender,
+         self.f_hold_bucket) = self.model.holding_forces(ft)
 
-    def get_real(self, vrs):
+    def on_read(self, vrs) -> None:
         # f_hold depends directly on the tool force input: computed when it is read
-        if self.model is not None and not self._hold_vrs.isdisjoint(vrs):
+        if not self._hold_vrs.isdisjoint(vrs):
             self._publish_hold()
-        return super().get_real(vrs)
 
     def model_state(self):
         return None if self.model is None else self.model.get_state()

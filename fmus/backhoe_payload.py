@@ -12,15 +12,9 @@ from __future__ import annotations
 
 from pythonfmu import Fmi2Causality as C
 
-from components.loads import make_load
+from components.loads import LOAD_KINDS, make_load
 
-try:
-    from .backhoe_fmu_base import BackhoeSlave, choice
-except ImportError:
-    from backhoe_fmu_base import BackhoeSlave, choice
-
-KINDS = ("none", "chain", "pallet")
-_TOOL = ("tool_x", "tool_y", "tool_vx", "tool_vy")
+from .backhoe_fmu_base import BackhoeSlave, choice
 
 
 class Payload(BackhoeSlave):
@@ -35,14 +29,13 @@ class Payload(BackhoeSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.kind = "none"
-        for n in _TOOL:
-            setattr(self, n, 0.0)
+        self.tool_x = self.tool_y = self.tool_vx = self.tool_vy = 0.0
         self.f_x = 0.0
         self.f_y = 0.0
         self.f_mean_x = 0.0
         self.f_mean_y = 0.0
         self.model = None
-        self.add_string_parameter("kind", "load: none, chain or pallet")
+        self.add_string_parameter("kind", "load: " + ", ".join(LOAD_KINDS))
         self.add_real("tool_x", C.input, "m", "tool point x in the base frame")
         self.add_real("tool_y", C.input, "m", "tool point y in the base frame")
         self.add_real("tool_vx", C.input, "m/s", "tool point velocity x")
@@ -53,7 +46,8 @@ class Payload(BackhoeSlave):
                       "mean load force over the last step, x (impulse / step size)")
         self.add_real("f_mean_y", C.output, "N",
                       "mean load force over the last step, y (impulse / step size)")
-        self._out_vrs = {v.value_reference for v in self.vars.values() if v.name in ("f_x", "f_y")}
+        self._out_vrs = frozenset(v.value_reference for v in self.vars.values()
+                                  if v.name in ("f_x", "f_y"))
 
     def _force(self) -> tuple[float, float]:
         if self.model is None:
@@ -63,29 +57,22 @@ class Payload(BackhoeSlave):
         except ValueError:
             return (self.f_x, self.f_y)  # non-finite inputs: doStep reports them
 
-    def get_real(self, vrs):
+    def on_read(self, vrs) -> None:
         # the force depends directly on the tool inputs: computed when it is read
         if not self._out_vrs.isdisjoint(vrs):
             self.f_x, self.f_y = self._force()
-        return super().get_real(vrs)
 
     def initialize(self) -> None:
-        choice("kind", self.kind, KINDS)
+        choice("kind", self.kind, LOAD_KINDS)
         self.model = make_load(self.kind)
         self.f_x, self.f_y = self._force()
         self.f_mean_x, self.f_mean_y = self.f_x, self.f_y
 
     def step(self, t: float, h: float) -> None:
-        """Advance the load; the mean force is the trapezoid of the forces at the start and at
-        the end of the step, the tool moving on with its input velocity (the impulse the
-        mechanism receives)."""
-        m = self.model
-        f0 = m.force(self.tool_x, self.tool_y, self.tool_vx, self.tool_vy)
-        m.step(h, self.tool_x, self.tool_y, self.tool_vx, self.tool_vy)
-        f1 = m.force(self.tool_x + self.tool_vx * h, self.tool_y + self.tool_vy * h,
-                     self.tool_vx, self.tool_vy)
-        self.f_mean_x = 0.5 * (f0[0] + f1[0])
-        self.f_mean_y = 0.5 * (f0[1] + f1[1])
+        """Advance the load; ``f_mean_*`` is its mean force over the step (the impulse the
+        mechanism receives, :meth:`components.loads.NoLoad.step_mean`)."""
+        self.f_mean_x, self.f_mean_y = self.model.step_mean(
+            h, self.tool_x, self.tool_y, self.tool_vx, self.tool_vy)
         self.f_x, self.f_y = self._force()
 
     def model_state(self):

@@ -13,10 +13,7 @@ from pythonfmu import Fmi2Causality as C
 from components.parameters.control import PROFILE_DESIGNS
 from components.trajectory import Trajectory as Profile
 
-try:
-    from .backhoe_fmu_base import BackhoeSlave, choice
-except ImportError:
-    from backhoe_fmu_base import BackhoeSlave, choice
+from .backhoe_fmu_base import BackhoeSlave, choice
 
 
 class Trajectory(BackhoeSlave):

@@ -8,6 +8,10 @@ internal sub-steps (default ``h_max`` = 0.25 ms: four per 1 ms step); any ``H > 
 Initialisation: the chamber pressures start at the null pressures that hold the input
 ``f_hold`` (the static cylinder force the mechanics needs at its initial posture) at the
 initial supply pressure, with the spool settled at the initial command.
+
+Input ranges: ``u`` in [-100, 100] % (up to 200 % is clamped: a command past saturation),
+``p_s`` in [0, ceiling] (down to -1 bar clamped), ``x`` in [0, stroke of the selected drive]
+(up to :data:`STROKE_TOLERANCE` outside clamped); further out, the step fails.
 """
 
 from __future__ import annotations
@@ -17,10 +21,17 @@ from pythonfmu import Fmi2Causality as C
 from components.drive import ValveCylinder as Drive
 from components.parameters.hydraulics import DRIVE_NAMES, drive_params
 
-try:
-    from .backhoe_fmu_base import BackhoeSlave, choice
-except ImportError:  # inside the FMU the wrappers are top-level modules
-    from backhoe_fmu_base import BackhoeSlave, choice
+from .backhoe_fmu_base import BackhoeSlave, choice
+
+_PARAMS = {d: drive_params(d) for d in DRIVE_NAMES}
+#: declared range of the stroke input: 0 to the longest stroke of the four drives (the run-time
+#: check uses the selected drive's own stroke)
+_MAX_STROKE = max(p.cylinder.stroke for p in _PARAMS.values())
+_P_MIN = min(p.p_floor for p in _PARAMS.values())
+_P_MAX = max(p.p_ceiling for p in _PARAMS.values())
+#: strokes up to this far past an end stop are clamped (the compliant end stops of the arm
+#: model let a stroke pass them by a few millimetres under the largest forces)
+STROKE_TOLERANCE = 0.01
 
 
 class ValveCylinder(BackhoeSlave):
@@ -53,25 +64,39 @@ class ValveCylinder(BackhoeSlave):
         self.model: Drive | None = None
         self.add_string_parameter("drive", "thesis drive: boom, dipper, extender or bucket")
         self.add_real("command_delay", C.parameter, "s",
-                      "extra command delay (section 3.2 verification: 34-40 ms; 0 in control)")
-        self.add_real("h_max", C.parameter, "s", "longest internal sub-step")
-        self.add_real("u", C.input, "%", "valve command, +100 % = full P->A, B->T (extend)")
-        self.add_real("p_s", C.input, "Pa", "supply pressure at the valve P port")
-        self.add_real("x", C.input, "m", "piston stroke from fully retracted")
+                      "extra command delay (section 3.2 verification: 34-40 ms; 0 in control)",
+                      limits=(0.0, None))
+        self.add_real("h_max", C.parameter, "s", "longest internal sub-step",
+                      limits=(1e-7, 1.0))
+        self.add_real("u", C.input, "%", "valve command, +100 % = full P->A, B->T (extend)",
+                      limits=(-100.0, 100.0), clamp=100.0)
+        self.add_real("p_s", C.input, "Pa", "supply pressure at the valve P port",
+                      limits=(0.0, _P_MAX), clamp=1e5, nominal=200e5)
+        self.add_real("x", C.input, "m", "piston stroke from fully retracted (0 to the stroke "
+                      "of the selected drive)", limits=(0.0, _MAX_STROKE),
+                      clamp=STROKE_TOLERANCE)
         self.add_real("v", C.input, "m/s", "piston velocity, positive extending")
         self.add_real("f_hold", C.input, "N",
-                      "force to hold at initialisation (static load of the mechanics)")
-        self.add_real("f", C.output, "N", "cylinder force on the mechanism, p_a*A_a - p_b*A_b")
+                      "force to hold at initialisation (static load of the mechanics)",
+                      nominal=1e5)
+        self.add_real("f", C.output, "N", "cylinder force on the mechanism, p_a*A_a - p_b*A_b",
+                      nominal=1e5)
         self.add_real("f_mean", C.output, "N",
-                      "mean cylinder force over the last step (impulse / step size)")
-        self.add_real("p_a", C.output, "Pa", "piston-side chamber pressure")
-        self.add_real("p_b", C.output, "Pa", "rod-side chamber pressure")
-        self.add_real("q_s", C.output, "m3/s", "mean flow drawn from supply over the step")
-        self.add_real("x_v", C.output, "%", "spool position")
+                      "mean cylinder force over the last step (impulse / step size)",
+                      nominal=1e5)
+        self.add_real("p_a", C.output, "Pa", "piston-side chamber pressure",
+                      limits=(_P_MIN, _P_MAX), nominal=100e5)
+        self.add_real("p_b", C.output, "Pa", "rod-side chamber pressure",
+                      limits=(_P_MIN, _P_MAX), nominal=100e5)
+        self.add_real("q_s", C.output, "m3/s", "mean flow drawn from supply over the step",
+                      nominal=1e-3)
+        self.add_real("x_v", C.output, "%", "spool position", limits=(-100.0, 100.0))
 
     def initialize(self) -> None:
         choice("drive", self.drive, DRIVE_NAMES)
         params = drive_params(self.drive, command_delay=self.command_delay)
+        self.set_input_range("x", 0.0, params.cylinder.stroke)
+        self.check_inputs(self.time)
         self.model = Drive(params, h_max=self.h_max)
         self.model.initialize(p_s=self.p_s, x=self.x, force=self.f_hold, u=self.u, t=self.time)
         self._publish()

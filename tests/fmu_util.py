@@ -13,8 +13,6 @@ from fmpy.fmi2 import (
 from fmpy.fmi2 import calloc as _calloc
 from fmpy.fmi2 import free as _free
 
-from cosim.master import free_instance
-
 
 class Fmu:
     """One FMU instance with name-based get/set and captured log messages."""
@@ -60,10 +58,11 @@ class Fmu:
     def step(self, t: float, h: float) -> None:
         self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
 
-    def close(self) -> None:
+    def close(self, terminate: bool = True) -> None:
         try:
-            self.fmu.terminate()
+            if terminate:
+                self.fmu.terminate()
         finally:
-            free_instance(self.fmu)     # not fmpy's: pythonfmu's libraries, see cosim.master
+            self.fmu.freeInstance()
 
 

@@ -2,30 +2,18 @@
 agreement with the monolithic reference."""
 
 import math
-import sys
 import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from c_fmu import build_c_fmu
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(Path(__file__).parent / "c_fmu"))
-
-import build_c_fmu  # noqa: E402
-
-import build  # noqa: E402
-from cosim.engine import run_cosim  # noqa: E402
-from cosim.reference import ReferenceSimulation  # noqa: E402
-from cosim.ssp import SystemDescriptionError, check_system, read_system, replace_fmu  # noqa: E402
+from cosim.engine import run_cosim
+from cosim.reference import ReferenceSimulation
+from cosim.ssp import SystemDescriptionError, check_system, read_system, replace_fmu
 
 pytestmark = pytest.mark.fmu
-
-
-@pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    return build.build_all(tmp_path_factory.mktemp("build"), quiet=True)
 
 
 @pytest.fixture(scope="module")

@@ -6,45 +6,30 @@ input fails the step with a log message naming the variable; the SSP parses and 
 """
 
 import math
-import sys
-from pathlib import Path
+import zipfile
 
 import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.ssp.ssd import read_ssd
 from fmpy.validation import validate_fmu
+from fmu_util import Fmu
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(Path(__file__).parent))
-
-from fmu_util import Fmu  # noqa: E402
-
-import build  # noqa: E402
-from components.controllers import make_controller  # noqa: E402
-from components.drive import ValveCylinder as Drive  # noqa: E402
-from components.loads import PalletLoad  # noqa: E402
-from components.mechanics import Arm, gravity_cylinder_forces  # noqa: E402
-from components.parameters.control import VffPiHpParams  # noqa: E402
-from components.parameters.hydraulics import drive_params  # noqa: E402
-from components.power_unit import PowerUnit  # noqa: E402
-from components.trajectory import Trajectory as Profile  # noqa: E402
-from cosim.master import release_library  # noqa: E402
-from cosim.system import FMU_TYPES, connections, instances  # noqa: E402
+from components.controllers import make_controller
+from components.drive import ValveCylinder as Drive
+from components.loads import PalletLoad
+from components.mechanics import Arm, gravity_cylinder_forces
+from components.parameters.control import VffPiHpParams
+from components.parameters.hydraulics import drive_params
+from components.power_unit import PowerUnit
+from components.trajectory import Trajectory as Profile
+from cosim.build import build_all
+from cosim.system import connections, instances
+from fmus import FMU_TYPES
+from fmus.packaging import PackagingError, PythonRuntime, package_fmu
 
 pytestmark = pytest.mark.fmu
-# Instances whose initialisation failed are never freed: pythonfmu 0.7 can only report an
-# exception in exitInitializationMode as fmi2Fatal, after which the FMI standard allows no
-# further call on any instance - and pythonfmu's fmi2FreeInstance after it corrupts memory.
-_KEEP = []
 H = 1e-3
-
-
-@pytest.fixture(scope="session")
-def built(tmp_path_factory):
-    out = tmp_path_factory.mktemp("build")
-    return build.build_all(out, quiet=True)
 
 
 def fmu(built, fmu_type, name, **init):
@@ -220,8 +205,10 @@ def test_any_step_size(built):
 @pytest.mark.parametrize("inputs, step, expect", [
     ({"u": float("nan")}, H, "input u = nan"),
     ({"p_s": float("inf")}, H, "input p_s = inf"),
-    ({"x": 0.9}, H, "piston position x = 0.9"),
-    ({"p_s": -5e5}, H, "supply pressure p_s"),
+    ({"x": 0.9}, H, "input x = 0.9 outside [0, 0.583]"),
+    ({"x": -0.02}, H, "input x = -0.02 outside [0, 0.583] by more than 0.01"),
+    ({"p_s": -5e5}, H, "input p_s = -500000.0 outside [0, 3.5e+07]"),
+    ({"u": 250.0}, H, "input u = 250.0 outside [-100, 100]"),
     ({}, 0.0, "step size must be > 0"),
     ({}, -1e-3, "step size must be > 0"),
 ])
@@ -235,7 +222,29 @@ def test_bad_input_fails_the_step_with_a_named_message(built, inputs, step, expe
     assert any(expect in m and "dipper" in m for _, m in f.messages), f.messages
     after = f.get("p_a", "p_b", "f")
     assert after == before and all(math.isfinite(v) for v in after)  # nothing NaN, nothing lost
+    f.set(u=0.0, p_s=200e5, x=0.3)       # good inputs again: the instance steps on
+    f.step(H, H)
     f.close()
+
+
+@pytest.mark.parametrize("name, value, clamped", [
+    ("x", -6.7e-7, 0.0),                # the arm's compliant end stop, a little past it
+    ("x", 0.583 + 0.004, 0.583),
+    ("u", 104.0, 100.0),                # a command past saturation
+    ("p_s", -2e3, 0.0),
+])
+def test_inputs_slightly_out_of_range_are_clamped_with_a_warning(built, name, value, clamped):
+    f = fmu(built, "ValveCylinder", "dipper", drive="dipper", x=0.3, f_hold=-2e4)
+    f.set(**{name: value})
+    f.step(0.0, H)                       # not a failed step
+    warnings = [m for s, m in f.messages if s == 1 and f"input {name}" in m]
+    assert len(warnings) == 1 and f"clamped to {clamped!r}" in warnings[0], f.messages
+    f.set(**{name: value})               # the master transfers the same value again
+    f.step(H, H)                         # counted, not logged again
+    assert len([m for s, m in f.messages if s == 1 and f"input {name}" in m]) == 1
+    f.fmu.terminate()
+    assert any("clamped" in m and "in 2 step(s)" in m for _, m in f.messages), f.messages
+    f.close(terminate=False)
 
 
 def test_arm_rejects_non_finite_force(built):
@@ -257,11 +266,11 @@ def test_arm_rejects_non_finite_force(built):
 ])
 def test_bad_parameters_fail_initialisation_naming_them(built, fmu_type, params, expect):
     f = Fmu(built[fmu_type], "bad")
-    with pytest.raises(FMICallException):
+    with pytest.raises(FMICallException) as info:
         f.init(**params)
+    assert info.value.status == 3  # fmi2Error: this instance only, it can still be freed
     assert any(expect in m for _, m in f.messages), f.messages
-    release_library(f.fmu, unload=False)   # the instance stays, the exit path is made safe
-    _KEEP.append(f)
+    f.close(terminate=False)
 
 
 # ---------------------------------------------------------------- build and SSP
@@ -286,26 +295,47 @@ def test_ssp_is_parsed_by_fmpy_and_consistent(built):
                 assert (name, v.name) in ends, (name, v.name)
 
 
-def test_rebuild_only_what_changed(built, tmp_path):
-    out = Path(built["ssp"]).parent
-    mtimes = {t: Path(built[t]).stat().st_mtime_ns for t in FMU_TYPES}
-    build.build_all(out, quiet=True)
-    assert {t: Path(built[t]).stat().st_mtime_ns for t in FMU_TYPES} == mtimes
+def test_rebuild_only_what_changed(built):
+    out = built.ssp.parent
+    mtimes = {t: built[t].stat().st_mtime_ns for t in [*FMU_TYPES, "ssp"]}
+    build_all(out, quiet=True)
+    assert {t: built[t].stat().st_mtime_ns for t in [*FMU_TYPES, "ssp"]} == mtimes
 
 
-def test_missing_wrapper_is_a_clear_build_error(tmp_path):
-    with pytest.raises(build.BuildError, match="Nope: wrapper script .* not found"):
-        build.build_fmu("Nope", "does_not_exist.py", tmp_path, {})
+def test_missing_wrapper_is_a_clear_packaging_error(tmp_path):
+    with pytest.raises(PackagingError, match="Nope: wrapper module .*does_not_exist.py"):
+        package_fmu("Nope", tmp_path / "does_not_exist.py", "Nope", tmp_path / "Nope.fmu",
+                    tmp_path / "binary.so")
 
 
-def test_requirements_are_bundled(built):
-    import zipfile
+def test_a_wrapper_importing_scipy_is_refused(tmp_path):
+    """What an FMU imports at run time is checked at build time: the standard library, numpy
+    and its own bundle only (scipy in an FMU crashed C hosts at exit)."""
+    from cosim.build import wrapper_path
 
-    names = zipfile.ZipFile(built["ValveCylinder"]).namelist()
-    assert "resources/requirements.txt" in names
-    assert "resources/components/drive.py" in names
-    assert "resources/backhoe_valve_cylinder.py" in names
-    text = zipfile.ZipFile(built["ValveCylinder"]).read("resources/requirements.txt").decode()
-    assert "numpy" in text and "scipy" in text
+    bad = tmp_path / "backhoe_trajectory.py"
+    bad.write_text(wrapper_path("Trajectory").read_text() + "\nimport scipy.linalg  # noqa\n")
+    from fmus.packaging import compile_binary
+
+    binary = compile_binary(tmp_path / "b.so")
+    with pytest.raises(PackagingError, match="imports .*scipy.* at run time"):
+        package_fmu("Trajectory", bad, "Trajectory", tmp_path / "T.fmu", binary,
+                    PythonRuntime.current())
 
 
+def test_the_fmu_states_what_it_needs(built):
+    z = zipfile.ZipFile(built["ValveCylinder"])
+    names = z.namelist()
+    text = z.read("resources/requirements.txt").decode()
+    assert text.split() == ["numpy>=1.23"]  # the lowest the code needs; no scipy at run time
+    cfg = dict(line.split("=", 1) for line in z.read("resources/fmi2-python.cfg").decode()
+               .splitlines() if "=" in line and not line.startswith("#"))
+    assert cfg["package"].startswith("backhoe_fmu_") and cfg["class"] == "ValveCylinder"
+    assert f"resources/{cfg['package']}/components/drive.py" in names
+    assert f"resources/{cfg['package']}/pythonfmu/fmi2slave.py" in names
+    assert "binaries/linux64/ValveCylinder.so" in names and "documentation/index.html" in names
+    assert not any("win64" in n or n.endswith(".dll") for n in names)
+    md = z.read("modelDescription.xml").decode()
+    assert "PythonRuntime" in md and "numpy&gt;=1.23" in md and 'requiresPython="&gt;=3.10"' in md
+    doc = z.read("documentation/index.html").decode()
+    assert "BACKHOE_FMU_PYTHON" in doc and "libpython" in doc

@@ -1,36 +1,34 @@
-"""Our FMUs in an independent co-simulation tool: DNV's libcosim (through libcosimpy).
+"""Our FMUs and system file in an independent co-simulation tool: DNV's libcosim (libcosimpy).
 
-libcosim loads the FMUs with its own FMI importer (FMI Library), sets the parameters, connects
-the supply pressure and flow of a power unit and a dipper drive, and steps them with its fixed-step
-(Jacobi) algorithm at 1 ms. The same Jacobi loop over the component models gives the same
-numbers; the Trajectory FMU reproduces the profile.
+libcosim loads the FMUs with its own FMI importer (FMI Library), reads ``BackhoeSystem``'s SSD
+files with its own SSP parser, initialises with its own scheme (every instance in
+Initialization Mode at once, outputs read and transferred N times) and steps with its
+fixed-step algorithm: all instances step, then all connections are transferred (Jacobi).
+Whole thesis runs must track like our master's run of the same system with Jacobi coupling.
 """
 
 import math
-import sys
-from pathlib import Path
 
+import numpy as np
 import pytest
 
 libcosim = pytest.importorskip("libcosimpy")
+from libcosimpy.CosimEnums import CosimVariableType  # noqa: E402
 from libcosimpy.CosimExecution import CosimExecution  # noqa: E402
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # noqa: E402
 from libcosimpy.CosimObserver import CosimObserver  # noqa: E402
 from libcosimpy.CosimSlave import CosimLocalSlave  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import build  # noqa: E402
 from components.drive import ValveCylinder  # noqa: E402
 from components.parameters.hydraulics import drive_params  # noqa: E402
 from components.power_unit import PowerUnit  # noqa: E402
 from components.trajectory import Trajectory  # noqa: E402
+from cosim.engine import run_cosim  # noqa: E402
+from cosim.system import variant_name  # noqa: E402
 
 pytestmark = pytest.mark.fmu
 NS = 1_000_000  # 1 ms in ns
-
-
-@pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    return build.build_all(tmp_path_factory.mktemp("build"), quiet=True)
+log_output_level(CosimLogLevel.WARNING)
 
 
 def vrefs(path):
@@ -64,7 +62,6 @@ def test_power_unit_and_dipper_drive_coupled_in_libcosim(built):
     ex.real_initial_value(dip, vd["u"], u)
     ex.real_initial_value(dip, vd["x"], x)
     ex.real_initial_value(dip, vd["f_hold"], f_hold)
-    ex.real_initial_value(dip, vd["p_s"], 200e5)
     ex.connect_real_variables(hpu, vh["p_s"], dip, vd["p_s"])
     ex.connect_real_variables(dip, vd["q_s"], hpu, vh["q_dipper"])
     obs = CosimObserver.create_last_value()
@@ -75,12 +72,12 @@ def test_power_unit_and_dipper_drive_coupled_in_libcosim(built):
     got_pa, got_pb = obs.last_real_values(slave_index=dip,
                                           variable_references=[vd["p_a"], vd["p_b"]])
 
-    # the same Jacobi coupling over the component models
+    # the same Jacobi coupling over the component models; libcosim's initialisation passes
+    # the drive's initial supply flow to the power unit (outputs are computed in
+    # Initialization Mode), so the unit starts delivering it
     unit, drive = PowerUnit(), ValveCylinder(drive_params("dipper"))
     drive.initialize(p_s=200e5, x=x, force=f_hold, u=u)
-    # libcosim initialises each FMU from its start values (it does not propagate connected
-    # values during initialisation): the power unit starts with q_dipper = 0
-    unit.initialize(q_load=0.0)
+    unit.initialize(q_load=drive.q_s)
     for k in range(n):
         p_s, q_s = unit.p_s, drive.q_s
         drive.step(u, p_s, x, 0.0, 1e-3, k * 1e-3)
@@ -90,16 +87,58 @@ def test_power_unit_and_dipper_drive_coupled_in_libcosim(built):
     assert got_pa > drive_params("dipper").p_floor and math.isfinite(got_pb)
 
 
-def test_libcosim_reads_and_runs_the_system_ssp(built):
-    """libcosim's own SSP parser builds the nine-instance system from BackhoeSystem.ssp.
+def libcosim_run(folder, variant: str, duration: float):
+    """Run one SSD variant of the unpacked system in libcosim; the dipper stroke and the
+    reference at every step."""
+    ex = CosimExecution.from_ssp_file(ssp_path=str(folder / f"{variant}.ssd"), step_size=NS)
+    idx = {s.name.decode(): s.index for s in ex.slave_infos()}
+    arm = vrefs(folder / "resources" / "BackhoeMechanics.fmu")["x_dipper"]
+    ref = vrefs(folder / "resources" / "Trajectory.fmu")["x_ref"]
+    n = int(round(duration * 1000))
+    obs = CosimObserver.create_time_series(buffer_size=n + 10)
+    ex.add_observer(obs)
+    obs.start_time_series(idx["arm"], arm, CosimVariableType.REAL)
+    obs.start_time_series(idx["traj"], ref, CosimVariableType.REAL)
+    assert ex.simulate_until(target_time=n * NS), "libcosim stopped the simulation"
+    x, r, step = [], [], 0
+    while step <= n:
+        _, sa, a = obs.time_series_real_samples(idx["arm"], arm, step, 2000)
+        _, sb, b = obs.time_series_real_samples(idx["traj"], ref, step, 2000)
+        assert sa == sb and sa and sa[0] == step
+        x += a
+        r += b
+        step = sa[-1] + 1
+    return np.array(x), np.array(r)
 
-    (libcosim initialises every FMU from its start values and couples them with plain Jacobi
-    steps; our master adds the initialisation and coupling the stiff hydraulics need, so this
-    only checks that the file is standard and the system steps.)
-    """
-    from cosim.system import instances
 
+def rms(a):
+    return math.sqrt(float(np.mean(np.square(a))))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario, controller", [("progressive", "vff-pi-hp"), ("abrupt", "p")])
+def test_libcosim_runs_a_whole_thesis_scenario_from_the_system_file(built, scenario,
+                                                                     controller):
+    x, r = libcosim_run(built.folder, variant_name(scenario, controller), 20.0)
+    assert len(x) == 20001 and np.isfinite(x).all()
+    ours = run_cosim(scenario, controller, ssp=built["ssp"], coupling="jacobi")
+    assert ours.error is None
+    lc_rms, our_rms = rms(x - r), ours.metrics().rms
+    print(f"{scenario}/{controller}: libcosim RMS {lc_rms:.6g} m, ours (Jacobi) {our_rms:.6g} m")
+    assert lc_rms == pytest.approx(our_rms, rel=0.10)
+    # the same sampled trajectory (libcosim samples after each step; ours at the step start)
+    assert np.max(np.abs(r - ours.data["x_ref"])) < 1e-12
+    assert rms(x - ours.x_dipper) < 0.1 * our_rms
+
+
+def test_libcosim_reads_every_variant_of_the_system_file(built):
+    """libcosim's own SSP parser builds the nine-instance system from each .ssd."""
+    from cosim.system import instances, runs
+
+    for scenario, controller in runs():
+        ex = CosimExecution.from_ssp_file(
+            ssp_path=str(built.folder / f"{variant_name(scenario, controller)}.ssd"),
+            step_size=NS)
+        assert {i.name.decode() for i in ex.slave_infos()} == {i.name for i in instances()}
     ex = CosimExecution.from_ssp_file(ssp_path=str(built["ssp"]), step_size=NS)
-    names = {i.name.decode() for i in ex.slave_infos()}
-    assert names == {i.name for i in instances()}
     assert ex.simulate_until(target_time=50 * NS)

@@ -1,24 +1,22 @@
 """The README stays true: its FMU interface table is the one the built FMUs generate."""
 
 import re
-import sys
 from pathlib import Path
 
 import pytest
 
+from cosim.build import interface_table
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-import build  # noqa: E402
 
 
 @pytest.mark.fmu
-def test_interface_table_is_current(tmp_path):
-    paths = build.build_all(tmp_path, quiet=True)
+def test_interface_table_is_current(built):
     readme = (ROOT / "README.md").read_text()
     m = re.search(r"<!-- interface-table:start -->\n(.*?)<!-- interface-table:end -->", readme,
                   re.S)
     assert m, "README has no interface table markers"
-    assert m.group(1) == build.interface_table(paths), (
+    assert m.group(1) == interface_table(built.fmus), (
         "README interface table is stale: run python build.py --interface-table")
 
 

@@ -15,6 +15,7 @@ enum { VR_KIND = 0, VR_TX = 1, VR_TY = 2, VR_TVX = 3, VR_TVY = 4, VR_FX = 5, VR_
 typedef struct {
     double r[NVR];
     char kind[32];
+    int initialised;
     const fmi2CallbackFunctions *cb;
     char name[64];
 } Chain;
@@ -78,6 +79,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     compute(ch);
     ch->r[VR_FMX] = 0.0;
     ch->r[VR_FMY] = ch->r[VR_FY];
+    ch->initialised = 1;
     return fmi2OK;
 }
 fmi2Status fmi2Terminate(fmi2Component c) { (void)c; return fmi2OK; }
@@ -87,6 +89,10 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                        fmi2Real v[]) {
     Chain *ch = (Chain *)c;
     compute(ch); /* direct feedthrough: outputs follow the present inputs */
+    if (!ch->initialised) { /* Initialization Mode: the mean force is the present force */
+        ch->r[VR_FMX] = 0.0;
+        ch->r[VR_FMY] = ch->r[VR_FY];
+    }
     for (size_t i = 0; i < n; i++) {
         if (vr[i] == VR_KIND || vr[i] >= NVR) return fmi2Error;
         v[i] = ch->r[vr[i]];

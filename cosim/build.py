@@ -1,0 +1,208 @@
+"""Build every FMU of the backhoe system and its SSP file into one folder.
+
+:func:`build_all` packages each FMU type of :data:`fmus.FMU_TYPES` (:mod:`fmus.packaging`:
+private code bundle, the C binary, modelDescription, documentation), checks it with fmpy's
+validation, and writes the system (:mod:`cosim.system`) as
+
+- ``BackhoeSystem.ssp``: ``SystemStructure.ssd`` (progressive load, VFF-PI-HP) and one variant
+  ``<scenario>_<controller>.ssd`` per run of Table 8.1, with the FMUs in ``resources/``;
+- ``BackhoeSystem/``: the same, unpacked (tools such as libcosim take an ``.ssd`` of it).
+
+Only what changed is rebuilt: ``.build-manifest.json`` keeps a digest of every input of each
+FMU (:func:`fmus.packaging.inputs_digest`) and of the system files. A lock file serialises
+builds into the same folder.
+
+Where: :func:`default_build_dir`, i.e. ``$BACKHOE_COSIM_BUILD`` or the user cache
+``${XDG_CACHE_HOME:-~/.cache}/backhoe-cosim/build``; every command takes ``--build-dir``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import fcntl
+import hashlib
+import json
+import os
+import sys
+import tempfile
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import fmus
+from fmus import FMU_TYPES
+from fmus.packaging import (
+    PackagingError,
+    PythonRuntime,
+    compile_binary,
+    inputs_digest,
+    package_fmu,
+)
+
+from . import system as backhoe
+from .ssp import DEFAULT_SSD, write_ssd, write_ssp
+
+SSP_NAME = f"{backhoe.SYSTEM_NAME}.ssp"
+MANIFEST = ".build-manifest.json"
+
+
+class BuildError(RuntimeError):
+    """A build step failed; the message says which FMU and why."""
+
+
+@dataclass(frozen=True)
+class Built:
+    """What :func:`build_all` produced."""
+
+    fmus: dict[str, Path]   # FMU type -> .fmu
+    ssp: Path               # BackhoeSystem.ssp
+    folder: Path            # BackhoeSystem/ (unpacked)
+
+    def __getitem__(self, key: str) -> Path:
+        return self.ssp if key == "ssp" else self.fmus[key]
+
+
+def default_build_dir() -> Path:
+    """``$BACKHOE_COSIM_BUILD``, else ``${XDG_CACHE_HOME:-~/.cache}/backhoe-cosim/build``."""
+    env = os.environ.get("BACKHOE_COSIM_BUILD")
+    if env:
+        return Path(env).expanduser()
+    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(cache) / "backhoe-cosim" / "build"
+
+
+def wrapper_path(fmu_type: str) -> Path:
+    """The wrapper module of ``fmu_type`` in the installed ``fmus`` package."""
+    return Path(fmus.__file__).resolve().parent / f"{FMU_TYPES[fmu_type]}.py"
+
+
+def validate(path: Path) -> list[str]:
+    """fmpy's validation of an FMU (modelDescription against the schema and the rules)."""
+    from fmpy.validation import validate_fmu
+
+    return list(validate_fmu(str(path)))
+
+
+@contextmanager
+def _locked(folder: Path):
+    with open(folder / ".build.lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def system_files(fmu_paths: dict[str, Path]) -> dict[str, bytes]:
+    """The ``.ssd`` files of the system: the default run and one variant per run."""
+    def ssd(scenario: str, controller: str) -> bytes:
+        from .scenarios import get_scenario
+
+        return write_ssd(backhoe.SYSTEM_NAME, backhoe.instances(scenario, controller),
+                         backhoe.connections(), fmu_paths, order=backhoe.COUPLING_ORDER,
+                         stop_time=get_scenario(scenario).duration,
+                         step_size=backhoe.STEP_SIZE)
+
+    files = {DEFAULT_SSD: ssd(*backhoe.DEFAULT_RUN)}
+    for scenario, controller in backhoe.runs():
+        files[f"{backhoe.variant_name(scenario, controller)}.ssd"] = ssd(scenario, controller)
+    return files
+
+
+def build_all(out: str | Path | None = None, force: bool = False, quiet: bool = False,
+              compiler_flags: tuple[str, ...] = ()) -> Built:
+    """Build every FMU (if needed) and the system files into ``out`` (default
+    :func:`default_build_dir`)."""
+    out = Path(out) if out is not None else default_build_dir()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BuildError(f"cannot create the build folder {out}: {exc}") from None
+    say = (lambda *a: None) if quiet else print
+    runtime = PythonRuntime.current()
+    with _locked(out):
+        manifest_file = out / MANIFEST
+        try:
+            manifest = json.loads(manifest_file.read_text()) if manifest_file.exists() else {}
+        except ValueError:
+            manifest = {}
+        paths: dict[str, Path] = {}
+        with tempfile.TemporaryDirectory(prefix="backhoe_build_") as tmp:
+            binary: Path | None = None
+            for fmu_type in FMU_TYPES:
+                wrapper = wrapper_path(fmu_type)
+                digest = inputs_digest(fmu_type, wrapper, runtime)
+                target = out / f"{fmu_type}.fmu"
+                paths[fmu_type] = target
+                if not force and target.exists() and manifest.get(fmu_type) == digest:
+                    say(f"up to date {target}")
+                    continue
+                try:
+                    if binary is None:
+                        binary = compile_binary(Path(tmp) / "pyfmi2.so", compiler_flags)
+                    package_fmu(fmu_type, wrapper, fmu_type, target, binary, runtime, digest)
+                except PackagingError as exc:
+                    raise BuildError(f"{fmu_type}: {exc}") from None
+                problems = validate(target)
+                if problems:
+                    raise BuildError(f"{fmu_type}: fmpy validation failed:\n  "
+                                     + "\n  ".join(problems))
+                manifest[fmu_type] = digest
+                manifest_file.write_text(json.dumps(manifest, indent=2))
+                say(f"built      {target}")
+        ssds = system_files(paths)
+        h = hashlib.sha256()
+        for name in sorted(ssds):
+            h.update(name.encode())
+            h.update(ssds[name])
+        for fmu_type in FMU_TYPES:
+            h.update(manifest[fmu_type].encode())
+        ssp, folder = out / SSP_NAME, out / backhoe.SYSTEM_NAME
+        if force or manifest.get("system") != h.hexdigest() or not ssp.exists() \
+                or not folder.is_dir():
+            write_ssp(ssp, ssds, paths, folder)
+            manifest["system"] = h.hexdigest()
+            manifest_file.write_text(json.dumps(manifest, indent=2))
+            say(f"built      {ssp} ({len(ssds)} variants) and {folder}/")
+        else:
+            say(f"up to date {ssp}")
+    return Built(paths, ssp, folder)
+
+
+def interface_table(fmu_paths: dict[str, Path]) -> str:
+    """Markdown table of every FMU's variables, generated from the modelDescription files."""
+    from fmpy import read_model_description
+
+    lines = ["| FMU | variable | causality | unit | min | max | start | description |",
+             "|---|---|---|---|---|---|---|---|"]
+    for fmu_type in FMU_TYPES:
+        md = read_model_description(str(fmu_paths[fmu_type]))
+        for v in md.modelVariables:
+            cells = ["" if x is None else str(x) for x in (v.start, v.min, v.max)]
+            lines.append(f"| {fmu_type} | `{v.name}` | {v.causality} | {v.unit or ''} | "
+                         f"{cells[1]} | {cells[2]} | {cells[0]} | {v.description or ''} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python build.py",
+        description="Build the backhoe FMUs and BackhoeSystem.ssp (only what changed).")
+    ap.add_argument("--out", type=Path, default=None,
+                    help=f"output folder (default: {default_build_dir()})")
+    ap.add_argument("--force", action="store_true", help="rebuild everything")
+    ap.add_argument("--interface-table", action="store_true",
+                    help="print the Markdown interface table of the FMUs (for the README)")
+    args = ap.parse_args(argv)
+    try:
+        built = build_all(args.out, force=args.force, quiet=args.interface_table)
+    except BuildError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    if args.interface_table:
+        print(interface_table(built.fmus), end="")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
