@@ -12,22 +12,22 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from components.parameters.hydraulics import DRIVE_NAMES
+from components.parameters.names import CYLINDERS
 
 from .master import CosimError, Execution
 from .results import RunResult
 from .scenarios import get_scenario
-from .ssp import check_system, read_system, replace_fmu
+from .ssp import SystemDescriptionError, check_system, read_system, replace_fmu
 from .system import run_parameters
 
 RECORDED = {
-    **{c: ["q_s"] for c in DRIVE_NAMES},
+    **{c: ["q_s"] for c in CYLINDERS},
     "traj": ["x_ref", "v_ref", "a_ref"],
-    "arm": [f"x_{c}" for c in DRIVE_NAMES] + [f"v_{c}" for c in DRIVE_NAMES]
+    "arm": [f"x_{c}" for c in CYLINDERS] + [f"v_{c}" for c in CYLINDERS]
     + ["tool_x", "tool_y"],
     "dipper": ["p_a", "p_b", "f", "x_v", "q_s"],
     "hpu": ["p_s", "swash"],
-    "ctrl": [f"u_{c}" for c in DRIVE_NAMES],
+    "ctrl": [f"u_{c}" for c in CYLINDERS],
     "load": ["f_x", "f_y"],
 }
 
@@ -55,13 +55,13 @@ class Recorder:
 
     def after(self, ex: Execution) -> None:  # observer: the command computed at t_k
         row = self.pending
-        row["u"] = [ex.output("ctrl", f"u_{c}") for c in DRIVE_NAMES]
+        row["u"] = [ex.output("ctrl", f"u_{c}") for c in CYLINDERS]
         self.r.put(self.k, **row)
         self.k += 1
 
     def final(self, ex: Execution) -> None:
         row = self._state(ex, ex.time)
-        row["u"] = [ex.output("ctrl", f"u_{c}") for c in DRIVE_NAMES]
+        row["u"] = [ex.output("ctrl", f"u_{c}") for c in CYLINDERS]
         self.r.put(self.k, **row)
 
     @staticmethod
@@ -69,11 +69,11 @@ class Recorder:
         o = ex.output
         return dict(
             t=t, x_ref=o("traj", "x_ref"), v_ref=o("traj", "v_ref"), a_ref=o("traj", "a_ref"),
-            x=[o("arm", f"x_{c}") for c in DRIVE_NAMES],
-            v=[o("arm", f"v_{c}") for c in DRIVE_NAMES],
+            x=[o("arm", f"x_{c}") for c in CYLINDERS],
+            v=[o("arm", f"v_{c}") for c in CYLINDERS],
             p_a=o("dipper", "p_a"), p_b=o("dipper", "p_b"), p_s=o("hpu", "p_s"),
             x_v=o("dipper", "x_v"), f_dipper=o("dipper", "f"),
-            q_supply=sum(o(c, "q_s") for c in DRIVE_NAMES), swash=o("hpu", "swash"),
+            q_supply=sum(o(c, "q_s") for c in CYLINDERS), swash=o("hpu", "swash"),
             tool=[o("arm", "tool_x"), o("arm", "tool_y")],
             f_tool=[o("load", "f_x"), o("load", "f_y")])
 
@@ -96,6 +96,11 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
     for inst, path in (replace or {}).items():
         system = replace_fmu(system, inst, path)
     fmus = check_system(system)
+    missing = [f"{inst}.{v}" for inst, names in RECORDED.items() for v in names
+               if v not in fmus[inst].variables]
+    if missing:
+        raise SystemDescriptionError(f"the run records {', '.join(missing)}, which the "
+                                     "system's FMUs do not offer")
     n = int(round(duration / step_size))
     result = RunResult.empty(scenario, controller, "cosim", n + 1)
     ex = Execution(system, fmus, step_size=step_size, coupling=coupling, order=order,
@@ -117,6 +122,6 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
     finally:
         ex.terminate()
     result.info.update(coupling=coupling, fmu_call_time_s=ex.fmu_call_time(),
-                       init_log=ex.init_log)
+                       init_passes=ex.init_passes)
     result.finish(wall_time=time.perf_counter() - wall0, error=error)
     return result

@@ -1,0 +1,195 @@
+"""The master on small FMUs of known behaviour (``tests/c_fmu/linear_element.c``).
+
+Each element is ``x' = a x + b u, y = c x + d u + offset`` advanced by the exact zero-order
+hold, so chains and loops of them have closed-form sampled-data solutions: integer arithmetic
+in time, the Gauss-Seidel and Jacobi couplings and a custom order are checked against them to
+the last bit. Also: an algebraic loop solved at initialisation (and one that cannot be), a
+failing FMU, observers and manipulators.
+"""
+
+import math
+from pathlib import Path
+
+import pytest
+from c_fmu.build_c_fmu import build_linear
+
+from cosim.master import CosimError, Execution, coupling_order
+from cosim.ssp import ComponentSpec, ConnectionSpec, SystemSpec, check_system
+
+H = 0.01
+
+
+@pytest.fixture(scope="module")
+def element(tmp_path_factory):
+    """Build LinearElement variants on demand: element(**start_values) -> .fmu path."""
+    out = tmp_path_factory.mktemp("linear")
+    cache: dict[tuple, Path] = {}
+
+    def make(**starts):
+        key = tuple(sorted(starts.items()))
+        if key not in cache:
+            cache[key] = build_linear(out, f"E{len(cache)}", **starts)
+        return cache[key]
+
+    return make
+
+
+def system(components: dict[str, tuple[Path, dict]], connections: list[tuple[str, str]],
+           order=()):
+    comps = {n: ComponentSpec(n, p, params) for n, (p, params) in components.items()}
+    spec = SystemSpec("test", comps, [ConnectionSpec.of(a, b) for a, b in connections], None,
+                      Path("."), tuple(order))
+    return spec, check_system(spec)
+
+
+def run(spec, fmus, n, **kw):
+    ex = Execution(spec, fmus, step_size=H, outputs={c: ["y", "x"] for c in spec.components},
+                   **kw)
+    ex.setup()
+    try:
+        ex.initialize()
+        for _ in range(n):
+            ex.do_step()
+        return ex, {name: {v: ex.output(name, v) for v in s.out_index}
+                    for name, s in ex.slaves.items()}
+    finally:
+        ex.terminate()
+
+
+# ---------------------------------------------------------------- a chain
+def chain(element, order=()):
+    src = element(c=0.0, offset=1.0)            # y = 1
+    integ = element(b=1.0)                      # x' = u, y = x
+    return system({"src": (src, {}), "i1": (integ, {}), "i2": (integ, {})},
+                  [("src.y", "i1.u"), ("i1.y", "i2.u")], order)
+
+
+@pytest.mark.parametrize("coupling, order, lag", [
+    ("gauss-seidel", ("src", "i1", "i2"), 0),   # i2 sees i1 at t + h
+    ("jacobi", ("src", "i1", "i2"), 1),         # every instance sees the outputs at t
+    ("gauss-seidel", ("i2", "i1", "src"), 1),   # i2 before i1: it sees i1 at t
+])
+def test_a_chain_of_integrators_has_its_exact_sampled_solution(element, coupling, order, lag):
+    spec, fmus = chain(element, order)
+    n = 250
+    ex, out = run(spec, fmus, n, coupling=coupling, order=order)
+    assert ex.time == ex.t0 + n * H and ex.n == n           # integer time
+    # i1 integrates the constant 1; i2 integrates i1's output one step later or at once
+    x1 = x2 = 0.0
+    for _ in range(n):
+        x1_before = x1
+        x1 += 1.0 * H
+        x2 += (x1 if lag == 0 else x1_before) * H
+    assert out["i1"]["y"] == x1 and out["i2"]["y"] == x2
+    assert x2 == pytest.approx(H * H * (n * (n + 1) / 2 if lag == 0 else (n - 1) * n / 2),
+                               rel=1e-12)
+
+
+def test_the_order_comes_from_the_system_or_the_connections(element):
+    spec, fmus = chain(element)
+    assert coupling_order(spec, fmus) == ["src", "i1", "i2"]      # derived: sources first
+    spec, fmus = chain(element, order=("i2", "src", "i1"))
+    assert coupling_order(spec, fmus) == ["i2", "src", "i1"]      # the system's annotation
+    with pytest.raises(ValueError, match="unknown \\['x'\\], missing \\['i2'\\]"):
+        Execution(spec, fmus, order=["src", "i1", "x"])
+    with pytest.raises(ValueError, match="coupling must be one of"):
+        Execution(spec, fmus, coupling="newton")
+
+
+# ---------------------------------------------------------------- a feedback loop
+@pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])
+def test_a_feedback_loop_has_its_exact_sampled_solution(element, coupling):
+    """Plant x' = u, controller y = -k x (direct feedthrough), x0 = 1."""
+    k = 8.0
+    spec, fmus = system({"ctrl": (element(c=0.0, d=-k), {}),
+                         "plant": (element(b=1.0, x0=1.0), {})},
+                        [("plant.y", "ctrl.u"), ("ctrl.y", "plant.u")], ("ctrl", "plant"))
+    n = 300
+    _, out = run(spec, fmus, n, coupling=coupling)
+    x, x_prev = 1.0, 1.0
+    for _ in range(n):
+        # Gauss-Seidel: the controller sees x at t; Jacobi: its output was computed from the
+        # plant's output one step earlier
+        u = -k * (x if coupling == "gauss-seidel" else x_prev)
+        x_prev, x = x, x + 1.0 * u * H
+    assert out["plant"]["x"] == x
+    if coupling == "gauss-seidel":
+        assert x == pytest.approx((1.0 - k * H) ** n, rel=1e-10)
+
+
+# ---------------------------------------------------------------- initialisation
+def test_an_algebraic_loop_at_initialisation_is_solved(element):
+    """y1 = u1 / 2 + 1, y2 = u2 / 2, y1 -> u2, y2 -> u1: y1 = 4/3, y2 = 2/3."""
+    spec, fmus = system({"e1": (element(c=0.0, d=0.5, offset=1.0), {}),
+                         "e2": (element(c=0.0, d=0.5), {})},
+                        [("e1.y", "e2.u"), ("e2.y", "e1.u")])
+    ex, out = run(spec, fmus, 0)
+    assert out["e1"]["y"] == pytest.approx(4.0 / 3.0, abs=1e-15)
+    assert out["e2"]["y"] == pytest.approx(2.0 / 3.0, abs=1e-15)
+    assert 2 < ex.init_passes < 60
+
+
+def test_an_algebraic_loop_that_diverges_is_named(element):
+    spec, fmus = system({"e1": (element(c=0.0, d=2.0, offset=1.0), {}),
+                         "e2": (element(c=0.0, d=2.0), {})},
+                        [("e1.y", "e2.u"), ("e2.y", "e1.u")])
+    with pytest.raises(CosimError, match="did not settle in 40 passes"):
+        run(spec, fmus, 0, max_init_passes=40)
+
+
+def test_parameters_of_the_system_and_of_the_run(element):
+    spec, fmus = system({"e": (element(), {"x0": 2.0, "c": 3.0})}, [])
+    _, out = run(spec, fmus, 1, parameters={"e": {"offset": 0.5}})
+    assert out["e"]["y"] == 3.0 * 2.0 + 0.5
+    with pytest.raises(ValueError, match="unknown instance 'f'"):
+        Execution(spec, fmus, parameters={"f": {}})
+
+
+# ---------------------------------------------------------------- failures
+def test_a_failing_fmu_stops_the_run_naming_instance_time_and_its_log(element):
+    spec, fmus = chain(element)
+    spec.components["i2"] = ComponentSpec("i2", element(b=1.0, fail_time=0.5), {})
+    fmus = check_system(spec)
+    ex = Execution(spec, fmus, step_size=H)
+    ex.setup()
+    ex.initialize()
+    with pytest.raises(CosimError) as info:
+        for _ in range(100):
+            ex.do_step()
+    err = info.value
+    assert err.instance == "i2" and err.time == pytest.approx(0.5)
+    assert "fmi2DoStep returned fmi2Error" in str(err) and "failing on purpose" in str(err)
+    assert ex.n == 50                       # the steps before it are kept
+    assert ex.slaves["i2"].fmu.worst_status == 3
+    ex.terminate()                          # FMI: after fmi2Error only freeing it
+
+
+# ---------------------------------------------------------------- observers and manipulators
+def test_observers_see_every_step_and_manipulators_act_before_it(element):
+    spec, fmus = chain(element)
+    seen: list[tuple[float, float]] = []
+
+    def drive_harder(ex, t):
+        if math.isclose(t, 1.0):
+            ex.override_input("i1", "u", 3.0)     # instead of the source's 1
+        if math.isclose(t, 1.5):
+            ex.override_input("i1", "u", None)    # back to the connection
+
+    def observe(ex):
+        seen.append((ex.time, ex.output("i1", "y")))
+
+    ex = Execution(spec, fmus, step_size=H)
+    ex.manipulators.append(drive_harder)
+    ex.observers.append(observe)
+    ex.setup()
+    ex.initialize()
+    with pytest.raises(ValueError, match="connected input; use override_input"):
+        ex.set_real("i1", "u", 2.0)
+    for _ in range(200):
+        ex.do_step()
+    ex.terminate()
+    assert [t for t, _ in seen] == [ex.t0 + k * H for k in range(1, 201)]
+    slope = [(b - a) / H for (_, a), (_, b) in zip(seen, seen[1:], strict=False)]
+    assert slope[98] == pytest.approx(1.0) and slope[100] == pytest.approx(3.0)
+    assert slope[150] == pytest.approx(1.0)
+    assert seen[-1][1] == pytest.approx(2.0 + 0.5 * 2.0)   # 2 s at 1, plus 0.5 s at +2
