@@ -10,7 +10,8 @@ import math
 import timeit
 
 from components.drive import ValveCylinder
-from components.parameters.hydraulics import BAR, DRIVE_NAMES
+from components.parameters.hydraulics import BAR
+from components.parameters.names import CYLINDERS
 from components.power_unit import PowerUnit
 
 N = 5000
@@ -42,7 +43,7 @@ def bench_power_unit() -> float:
 
 def main() -> None:
     print(f"{'model':<26}{'us per 1 ms step':>18}")
-    for name in DRIVE_NAMES:
+    for name in CYLINDERS:
         d = ValveCylinder(name)
         label = f"drive {name} ({d.params.valve.name})"
         print(f"{label:<26}{bench_drive(name):>18.1f}")

@@ -41,10 +41,10 @@ import numpy as np
 
 from .errors import InputRangeError, ParameterError, finite
 from .parameters.control import CommonControlParams, PParams, SmcParams, VffPiHpParams
+from .parameters.names import CYLINDERS
 
 #: Cylinder indices.
 BOOM, DIPPER, EXTENDER, BUCKET = 0, 1, 2, 3
-CYLINDERS = ("boom", "dipper", "extender", "bucket")
 
 #: Differences of filtered errors smaller than this (m) count as zero in the 3SMC sign
 #: estimates: guards against floating-point residue of sums taken in a different order; far
@@ -254,7 +254,7 @@ class VffPiHpController(Controller):
       ``u_hp(n) = (khp (P_L(n) - P_L(n-1)) + (tau_hp - T/2) u_hp(n-1)) / (tau_hp + T/2)``;
     - feed-forward, eqs. 6.16/6.17: ``u_ff = KFFP v_ref`` for ``v_ref > 0``, ``KFFN v_ref``
       otherwise (the direction stands for the sign of the spool position);
-    - command ``u = u_ff + u_pi - u_hp`` (MODEL-NOTES, eq. 6.19: the pressure term is
+    - command ``u = u_ff + u_pi - u_hp`` (docs/model-notes.md, eq. 6.19: the pressure term is
       subtracted), saturated to ``+-u_max``.
 
     Start: ``e(-1) = 0`` and ``u_pi(-1) = 0`` (so the first sample equals the positional PI),

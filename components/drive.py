@@ -1,6 +1,6 @@
 """One valve + asymmetric cylinder drive: spool dynamics, orifices and chamber continuity.
 
-Physics (MODEL-NOTES readings):
+Physics (thesis readings of ``docs/model-notes.md``):
 
 - spool: :mod:`components.valve` (Appendix B), command delayed by the valve's pure delay plus the
   optional command delay of section 3.2;
@@ -139,6 +139,20 @@ class ValveCylinder:
         self.x_v = 0.0
         self.compressed_volume_change = 0.0  # bookkeeping of the last step (m^3)
 
+    @property
+    def bulk_modulus(self) -> BulkModulus:
+        """The effective bulk modulus of the drive's oil, ``beta(p)`` (eqs. 2.43-2.45)."""
+        return self._beta
+
+    def settled_spool(self, x_v: float) -> list[float]:
+        """The spool state at rest with the spool at ``x_v`` (%): every state of the spool
+        dynamics at its steady value."""
+        spool = [0.0] * self.n_spool
+        if self.n_spool == 3:
+            spool[0] = x_v
+        spool[self._ix] = x_v
+        return spool
+
     # ------------------------------------------------------------------ initialisation
     def null_pressures(self, force: float, p_s: float) -> tuple[float, float]:
         """Chamber pressures that hold ``force`` with the spool centred.
@@ -170,10 +184,7 @@ class ValveCylinder:
         self.check_stroke(x)
         self.p_a, self.p_b = self.null_pressures(force, p_s)
         uc = min(max(u, -100.0), 100.0)
-        self.spool = [0.0] * self.n_spool
-        if self.n_spool == 3:
-            self.spool[0] = uc
-        self.spool[self._ix] = uc
+        self.spool = self.settled_spool(uc)
         self.time = float(t)
         self._hist = deque()
         self._u0 = uc

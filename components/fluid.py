@@ -2,7 +2,8 @@
 
 ``beta_eff(P) = 1 / (1/beta_F + eps_A(P) / (c_ad P))`` with the air fraction
 ``eps_A(P) = 1 / (((1 - eps0)/eps0) (P/P0)^(1/c_ad) + 1)`` and ``P`` the *absolute* pressure,
-floored at ``p_abs_min`` so the formula never divides by zero (MODEL-NOTES). Pressures passed in
+floored at ``p_abs_min`` so the formula never divides by zero (docs/model-notes.md, eqs.
+2.43-2.45). Pressures passed in
 are relative to tank (gauge); ``p_atm`` is added here.
 """
 

@@ -4,7 +4,8 @@ The error is ``e = x - x_ref`` (m) of the dipper stroke, sampled uniformly (1 kH
 :func:`tracking_metrics` returns its RMS ``sqrt(mean(e^2))`` and peak ``max |e|``.
 
 Table 8.1 of the thesis prints the columns as "e_peak e_rms" but the first number is the RMS
-and the second the peak (MODEL-NOTES: the captions of Figures 8.2-8.10 print both, e.g.
+and the second the peak (docs/model-notes.md, Table 8.1: the captions of Figures 8.2-8.10
+print both, e.g.
 Figure 8.2 RMS = 4.900835e-02, Peak = 9.298e-02 against the row "49E-3 92.9E-3"); "0.4.E-3"
 is read as 0.40e-3. :data:`THESIS_TABLE_8_1` holds the corrected table; the more precise
 numbers of the figure captions are in :data:`THESIS_FIGURES_8`.

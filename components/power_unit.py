@@ -12,8 +12,9 @@ linearly implicit Euler step with the leakage and relief slopes (L-stable for th
 valve, exact in the steady state); the integrator of the compensator advances by ``K_I e h``
 with conditional-integration anti-windup (it holds while the command is saturated in the
 direction of the error, and stays in [0, 1]). The pressure loop
-crosses over at about 20 rad/s and the swash plate sits at 63 rad/s, both far below the
-sub-step rate, so the explicit coupling between sub-steps costs no stability.
+crosses over at about 39 rad/s and the swash plate sits at 126 rad/s (20 Hz), both far below
+the 25 000 rad/s of the sub-steps, so the explicit coupling between sub-steps costs no
+stability.
 The load flow drawn by the drives is an input held over the step.
 
 The continuous right-hand side :meth:`PowerUnit.derivatives` is the same model for the monolithic

@@ -101,7 +101,7 @@ def signed_sqrt(dp: float, p_tr: float) -> float:
 
     Inside ``|dp| < p_tr`` it is the odd cubic ``dp (5 - (dp/p_tr)^2) / (4 sqrt(p_tr))`` that
     matches value and slope at ``+-p_tr``: smooth (C1), odd, with the finite slope
-    ``5 / (4 sqrt(p_tr))`` at zero pressure drop (MODEL-NOTES, orifice equations).
+    ``5 / (4 sqrt(p_tr))`` at zero pressure drop (model notes: orifice equations).
     """
     if dp >= p_tr:
         return math.sqrt(dp)
@@ -140,7 +140,7 @@ def opening(x_v: float, dead_band: float) -> float:
 
 
 class OrificeModel:
-    """Port flows of a 4/3 valve (equations after eq. 2.39, MODEL-NOTES reading).
+    """Port flows of a 4/3 valve (equations after eq. 2.39 as read in docs/model-notes.md).
 
     For an opening ``o`` (%) and pressures relative to tank::
 

@@ -31,7 +31,7 @@ from pathlib import Path
 
 from components.errors import ParameterError
 from components.parameters.control import PParams, VffPiHpParams
-from components.parameters.hydraulics import DRIVE_NAMES
+from components.parameters.names import CYLINDERS
 
 from .campaign import ENGINES, format_table, run_and_write, run_campaign
 from .scenarios import CONTROLLERS, SCENARIOS
@@ -78,7 +78,7 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--out", type=Path, default=Path("analysis"),
                    help="output folder for the PNG figures and analysis.json "
                         "(default: %(default)s)")
-    a.add_argument("--drive", choices=DRIVE_NAMES, default="dipper",
+    a.add_argument("--drive", choices=CYLINDERS, default="dipper",
                    help="drive of the linear analysis (default: %(default)s)")
     a.add_argument("--tool-mass", type=float, default=0.0, metavar="KG",
                    help="point mass at the tool point in the linear analysis (default: 0)")

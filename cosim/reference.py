@@ -19,7 +19,7 @@ Radau is a one-step method, so it is simply continued across each sample boundar
 end its last step exactly on the boundary, the derivative is re-evaluated with the new held
 commands, and step size, Jacobian and LU factors carry over. The default ``rtol = 1e-5`` is
 converged: ten times tighter tolerances change the dipper position by about 1e-4 um RMS
-(``tests/test_reference.py``), far below the 1 um asked.
+(``tests/test_reference.py``), far below 1 um.
 """
 
 from __future__ import annotations
@@ -34,11 +34,12 @@ from scipy.integrate import Radau
 from components.drive import ValveCylinder
 from components.errors import InputRangeError
 from components.loads import PalletLoad, make_load
-from components.mechanics import arm_model, gravity_cylinder_forces
+from components.mechanics import arm_model, holding_forces
 from components.mechanics.integration import accel_kernel
-from components.mechanics.kinematics import tool_jacobian_kernel, tool_kernel
-from components.parameters.hydraulics import DRIVE_NAMES, PowerUnitParams, drive_params
+from components.mechanics.kinematics import tool_kernel
+from components.parameters.hydraulics import PowerUnitParams, drive_params
 from components.parameters.mechanics import ArmParams
+from components.parameters.names import CYLINDERS
 from components.power_unit import PowerUnit
 from components.trajectory import Trajectory
 
@@ -101,7 +102,7 @@ class ReferenceSimulation:
             raise InputRangeError(f"duration must be > 0 s, got {self.duration!r}")
         self.trajectory = Trajectory(sc.profile)
         self.hpu = PowerUnit(self.pu_params)
-        self.drives = [ValveCylinder(drive_params(n)) for n in DRIVE_NAMES]
+        self.drives = [ValveCylinder(drive_params(n)) for n in CYLINDERS]
         self.arm = arm_model(self.arm_params)
         self.load = _LoadODE(sc.load)
         x0 = sc.initial_strokes(self.trajectory.evaluate(0.0)[0])
@@ -121,6 +122,11 @@ class ReferenceSimulation:
         self._delays = [int(round(d.delay / SAMPLE_TIME)) for d in self.drives]
         self._u_delayed = [0.0] * 4
 
+    @property
+    def arm_index(self) -> int:
+        """Index of the arm's first stroke in the state vector (strokes, then velocities)."""
+        return self._ix
+
     # ------------------------------------------------------------------ model
     def initial_state(self) -> np.ndarray:
         """Static equilibrium at the scenario's posture (see module docstring)."""
@@ -129,10 +135,7 @@ class ReferenceSimulation:
         tool = tool_kernel(km, *x0, 0.0, 0.0, 0.0, 0.0)
         self.load.initialize(tool)
         ft = self.load.force(tool, self.load.state_vector())
-        jt = tool_jacobian_kernel(km, *x0)  # 2x4: tool velocity = J v
-        g = gravity_cylinder_forces(x0, self.arm_params)
-        # rest: f_cyl + J^T f_tool - G = 0
-        f_hold = [g[i] - (jt[0][i] * ft[0] + jt[1][i] * ft[1]) for i in range(4)]
+        f_hold = holding_forces(x0, ft, self.arm)   # rest: f_cyl + J^T f_tool - G = 0
         p_s = self.pu_params.p_cmd
         y = np.zeros(self.n_states)
         for d, sl, x, f in zip(self.drives, self._slices, x0, f_hold, strict=True):

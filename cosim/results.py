@@ -35,11 +35,11 @@ from pathlib import Path
 import numpy as np
 
 from components.metrics import tracking_metrics
-from components.parameters.hydraulics import DRIVE_NAMES
+from components.parameters.names import CYLINDERS
 
 SCALARS = ("t", "x_ref", "v_ref", "a_ref", "p_a", "p_b", "p_s", "x_v", "f_dipper", "q_supply",
            "swash")
-VECTORS = {"x": DRIVE_NAMES, "v": DRIVE_NAMES, "u": DRIVE_NAMES, "tool": ("x", "y"),
+VECTORS = {"x": CYLINDERS, "v": CYLINDERS, "u": CYLINDERS, "tool": ("x", "y"),
            "f_tool": ("x", "y")}
 
 

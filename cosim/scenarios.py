@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 from components.controllers import make_controller
 from components.errors import ParameterError
-from components.parameters.control import LAW_NAMES, law_params
+from components.parameters.control import law_params
+from components.parameters.names import LAW_NAMES
 
 CONTROLLERS = LAW_NAMES
 """Controller laws in the order of Table 8.1."""
@@ -47,8 +48,8 @@ class Scenario:
 
 # Posture: boom raised (stroke 0.1 m; extending the boom cylinder lowers the boom), extender
 # retracted to 20 mm off its end stop (so the held cylinder does not chatter on the stop),
-# bucket at 0.3 m. The dipper then sweeps the tool point from 0.14 m above the ground
-# (y = -0.86 m, ground 1 m below the boom pivot, PalletParams.ground_y) at x_dipper = 0.5 m to
+# bucket at 0.3 m. The dipper then sweeps the tool point from 0.12 m above the ground
+# (y = -0.88 m, ground 1 m below the boom pivot, PalletParams.ground_y) at x_dipper = 0.5 m to
 # 3.2 m above it at 0.05 m: the chain is lifted progressively and the pallet leaves the ground
 # when the tool passes 2 m above it (x_dipper about 0.19 m), as in section 5.1.
 _HOLD = (0.1, 0.02, 0.3)

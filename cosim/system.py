@@ -24,15 +24,14 @@ the trajectory before the controller by 0.049 mm on abrupt/VFF-PI-HP (0.0025 mm 
 
 from __future__ import annotations
 
-from components.parameters.control import LAW_NAMES, SCENARIO_NAMES
-from components.parameters.hydraulics import DRIVE_NAMES
+from components.parameters.names import CYLINDERS, LAW_NAMES, SCENARIO_NAMES
 
 from .scenarios import get_scenario
 from .ssp import ConnectionSpec, InstanceSpec
 
 SYSTEM_NAME = "BackhoeSystem"
 DEFAULT_RUN = ("progressive", "vff-pi-hp")
-COUPLING_ORDER = ("ctrl", "traj", *DRIVE_NAMES, "hpu", "load", "arm")
+COUPLING_ORDER = ("ctrl", "traj", *CYLINDERS, "hpu", "load", "arm")
 STEP_SIZE = 1e-3
 """Communication step of the system (s): the PLC's sample time."""
 
@@ -49,9 +48,9 @@ def run_parameters(scenario: str = DEFAULT_RUN[0], controller: str = DEFAULT_RUN
 
     x0 = sc.initial_strokes(Trajectory(sc.profile).evaluate(0.0)[0])
     params: dict[str, dict] = {"hpu": {}}
-    for d in DRIVE_NAMES:
+    for d in CYLINDERS:
         params[d] = {"drive": d}
-    params["arm"] = {f"x0_{c}": x for c, x in zip(DRIVE_NAMES, x0, strict=True)}
+    params["arm"] = {f"x0_{c}": x for c, x in zip(CYLINDERS, x0, strict=True)}
     params["load"] = {"kind": sc.load}
     params["traj"] = {"profile": sc.profile}
     params["ctrl"] = {"law": controller, "scenario": sc.name}
@@ -63,7 +62,7 @@ def instances(scenario: str = DEFAULT_RUN[0], controller: str = DEFAULT_RUN[1]
     """The nine instances of the system with the parameters of one run."""
     p = run_parameters(scenario, controller)
     out = [InstanceSpec("hpu", "HydraulicPowerUnit", p["hpu"])]
-    out += [InstanceSpec(d, "ValveCylinder", p[d]) for d in DRIVE_NAMES]
+    out += [InstanceSpec(d, "ValveCylinder", p[d]) for d in CYLINDERS]
     out += [InstanceSpec("arm", "BackhoeMechanics", p["arm"]),
             InstanceSpec("load", "Payload", p["load"]),
             InstanceSpec("traj", "Trajectory", p["traj"]),
@@ -75,7 +74,7 @@ def connections() -> list[ConnectionSpec]:
     """Every connection of the system (output -> input)."""
     c = ConnectionSpec.of
     out: list[ConnectionSpec] = []
-    for d in DRIVE_NAMES:
+    for d in CYLINDERS:
         out += [
             c(f"ctrl.u_{d}", f"{d}.u"),
             c("hpu.p_s", f"{d}.p_s"),

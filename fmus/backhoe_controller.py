@@ -23,17 +23,13 @@ from pythonfmu import Fmi2Causality as C
 from pythonfmu import Fmi2Variability as V
 
 from components.controllers import make_controller
-from components.parameters.control import (
-    LAW_NAMES,
-    SCENARIO_NAMES,
-    CommonControlParams,
-    law_params,
-)
+from components.parameters.control import CommonControlParams, law_params
 from components.parameters.hydraulics import drive_params
+from components.parameters.names import CYLINDERS, LAW_NAMES, SCENARIO_NAMES
 
 from .backhoe_fmu_base import BackhoeSlave, choice
 
-_STROKE = {d: drive_params(d).cylinder.stroke for d in ("boom", "dipper", "extender", "bucket")}
+_STROKE = {d: drive_params(d).cylinder.stroke for d in CYLINDERS}
 _P_RANGE = (-1e5, 350e5)
 _TOL = 0.01
 

@@ -19,11 +19,12 @@ from __future__ import annotations
 from pythonfmu import Fmi2Causality as C
 
 from components.drive import ValveCylinder as Drive
-from components.parameters.hydraulics import DRIVE_NAMES, drive_params
+from components.parameters.hydraulics import drive_params
+from components.parameters.names import CYLINDERS
 
 from .backhoe_fmu_base import BackhoeSlave, choice
 
-_PARAMS = {d: drive_params(d) for d in DRIVE_NAMES}
+_PARAMS = {d: drive_params(d) for d in CYLINDERS}
 #: declared range of the stroke input: 0 to the longest stroke of the four drives (the run-time
 #: check uses the selected drive's own stroke)
 _MAX_STROKE = max(p.cylinder.stroke for p in _PARAMS.values())
@@ -93,7 +94,7 @@ class ValveCylinder(BackhoeSlave):
         self.add_real("x_v", C.output, "%", "spool position", limits=(-100.0, 100.0))
 
     def initialize(self) -> None:
-        choice("drive", self.drive, DRIVE_NAMES)
+        choice("drive", self.drive, CYLINDERS)
         params = drive_params(self.drive, command_delay=self.command_delay)
         self.set_input_range("x", 0.0, params.cylinder.stroke)
         self.check_inputs(self.time)

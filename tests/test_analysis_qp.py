@@ -16,7 +16,8 @@ from components.analysis.qp import (
     valve_limits,
 )
 from components.errors import InputRangeError, ParameterError
-from components.parameters.hydraulics import DRIVE_NAMES, PowerUnitParams, drive_params
+from components.parameters.hydraulics import PowerUnitParams, drive_params
+from components.parameters.names import CYLINDERS
 from components.valve import OrificeModel, opening
 
 P_S = 200e5
@@ -106,7 +107,7 @@ def test_zero_flow_at_stall_and_outside_the_range():
     assert np.all(np.diff(env.q_pos) < 0) and np.all(np.diff(env.q_neg) < 0)
 
 
-@pytest.mark.parametrize("name", DRIVE_NAMES)
+@pytest.mark.parametrize("name", CYLINDERS)
 @pytest.mark.parametrize("positive", [True, False])
 def test_envelope_agrees_with_orifice_steady_state(name, positive):
     """Eqs. 4.8/4.9, 4.13/4.14 and the effective sigma against a direct orifice solve."""
@@ -144,7 +145,7 @@ def test_flows_scale_linearly_with_opening():
     np.testing.assert_allclose(low.q_pos, 0.5 * full.q_pos, rtol=1e-14, atol=0)
 
 
-@pytest.mark.parametrize("name", DRIVE_NAMES)
+@pytest.mark.parametrize("name", CYLINDERS)
 def test_max_power_against_brute_force(name):
     env = valve_limits(name)
     dense = valve_limits(name, n=400001)
@@ -170,7 +171,7 @@ def test_dipper_max_power_values():
     assert env.max_power_neg == pytest.approx(32.24e3, rel=1e-3)
 
 
-@pytest.mark.parametrize("name", DRIVE_NAMES)
+@pytest.mark.parametrize("name", CYLINDERS)
 def test_envelope_is_finite(name):
     for x_v in (100.0, 10.0):
         env = valve_limits(name, x_v=x_v)

@@ -115,6 +115,7 @@ def test_thesis_conclusion_holds_in_the_cosimulation(cosim_campaign):
     assert_thesis_conclusion(cosim_campaign[0])
 
 
+@pytest.mark.slow
 def test_reference_trajectories_lie_inside_the_qp_limits(campaign, tmp_path):
     """Section 5.3's conclusion: each VFF-PI-HP trajectory stays within the valve and pump
     limits of the dipper (Figures 5.5-5.7), and the tool path inside the workspace."""

@@ -1,4 +1,4 @@
-"""Discrete controllers against hand-computed difference equations (issue 4, item 2).
+"""Discrete controllers against hand-computed difference equations.
 
 Expected values are worked out by hand from the thesis equations (comments show the
 arithmetic) and written as numbers or explicit formulas, never by calling the code under test.

@@ -10,10 +10,11 @@ from scipy.integrate import solve_ivp
 
 from components.drive import ValveCylinder
 from components.errors import InputRangeError
-from components.parameters.hydraulics import BAR, DRIVE_NAMES, DRIVES
+from components.parameters.hydraulics import BAR, DRIVES
+from components.parameters.names import CYLINDERS
 
 
-@pytest.mark.parametrize("name", DRIVE_NAMES)
+@pytest.mark.parametrize("name", CYLINDERS)
 def test_initial_pressures_hold_the_force(name):
     d = ValveCylinder(name)
     d.initialize(p_s=200 * BAR, x=0.2, force=-3.0e4)
@@ -43,7 +44,7 @@ def test_closed_valve_locked_piston_holds_pressure_except_leakage():
     # with leakage Q = C_Le (P_A - P_B) flows from A to B (eqs. 2.40, 2.41): the difference
     # decays as exp(-C_Le (beta_A/V_A + beta_B/V_B) t), shared in proportion to beta/V
     c = DRIVES["dipper"].cylinder
-    beta = d._beta
+    beta = d.bulk_modulus
     ka = beta(146 * BAR) / (c.v_a0 + c.area_a * 0.3)
     kb = beta(54 * BAR) / (c.v_b0 - c.area_b * 0.3)
     dp_end = 100 * BAR * math.exp(-c.c_leak * (ka + kb) * T)
@@ -51,7 +52,7 @@ def test_closed_valve_locked_piston_holds_pressure_except_leakage():
     assert 150 * BAR - d.p_a == pytest.approx(ka / (ka + kb) * (100 * BAR - dp_end), rel=0.02)
 
 
-@pytest.mark.parametrize("name", DRIVE_NAMES)
+@pytest.mark.parametrize("name", CYLINDERS)
 def test_volume_balance_closes_to_round_off(name):
     d = ValveCylinder(name)
     stroke = d.stroke
@@ -179,7 +180,7 @@ def test_state_roundtrip_reproduces_the_future():
 
 @st.composite
 def schedules(draw):
-    name = draw(st.sampled_from(DRIVE_NAMES))
+    name = draw(st.sampled_from(CYLINDERS))
     n_seg = draw(st.integers(1, 12))
     commands = draw(st.lists(st.floats(-100, 100), min_size=n_seg, max_size=n_seg))
     pressures = draw(st.lists(st.floats(0.0, 300 * BAR), min_size=n_seg, max_size=n_seg))

@@ -6,7 +6,7 @@ import pytest
 
 from components.errors import ParameterError
 from components.parameters.hydraulics import (
-    DRIVE_NAMES,
+    CYLINDERS,
     DRIVES,
     LPM,
     CylinderParams,
@@ -36,7 +36,7 @@ def test_drive_tables_3_1_to_3_4_and_a_1():
         "extender": (1.2e-3, 4.3e-3, 0.03, 3e-14, 1.05, 0.076, 0.044, 1.068),
         "bucket": (1.4e-3, 4.1e-3, 0.03, 5e-14, 1.05, 0.089, 0.063, 0.872),
     }
-    assert tuple(DRIVES) == DRIVE_NAMES
+    assert tuple(DRIVES) == CYLINDERS
     for name, (va0, vb0, eps, cl, ga, dp, dr, st) in expected.items():
         d = DRIVES[name]
         c = d.cylinder

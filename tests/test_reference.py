@@ -17,7 +17,7 @@ def test_starts_in_static_equilibrium(scenario):
     sim = ReferenceSimulation(scenario, "vff-pi-hp", duration=0.1)
     y0 = sim.initial_state()
     dy = sim.rhs(0.0, y0)
-    ix = sim._ix
+    ix = sim.arm_index
     assert np.max(np.abs(dy[ix + 4:ix + 8])) < 1e-9      # no acceleration at t = 0
     assert np.max(np.abs(dy[ix:ix + 4])) == 0.0          # at rest
     res = sim.run()

@@ -136,10 +136,11 @@ def test_expm_matches_scipy_on_the_valve_and_pump_matrices():
     import numpy as np
     from scipy.linalg import expm as scipy_expm
 
-    from components.parameters.hydraulics import DRIVE_NAMES, PowerUnitParams, drive_params
+    from components.parameters.hydraulics import PowerUnitParams, drive_params
+    from components.parameters.names import CYLINDERS
     from components.valve import expm, spool_state_space
 
-    systems = [spool_state_space(drive_params(d).valve.spool)[:2] for d in DRIVE_NAMES]
+    systems = [spool_state_space(drive_params(d).valve.spool)[:2] for d in CYLINDERS]
     pu = PowerUnitParams()
     w = 2.0 * math.pi * pu.f_swash            # the swash plate of components.power_unit
     systems.append((np.array([[0.0, 1.0], [-w * w, -2.0 * pu.zeta_swash * w]]),

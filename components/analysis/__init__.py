@@ -1,1 +1,1 @@
-"""Design-analysis tools on the component models (issue 7)."""
+"""Design-analysis tools on the component models (thesis Chapters 4-6)."""

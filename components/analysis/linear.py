@@ -11,7 +11,7 @@ The model (eqs. 4.1-4.29) around an operating point of one drive:
   4.17, 4.18);
 - load-pressure dynamics ``P_L' = K_Q x_v - K_Qx x_p' + K_QP P_L`` (eqs. 4.19-4.24).
 
-Readings (checked against the physics, see ``shared/design/MODEL-NOTES.md``):
+Readings (checked against the physics, see ``docs/model-notes.md``):
 
 - The thesis uses one bulk modulus for both chambers. Here each chamber has its own,
   ``beta_A = beta(P_A)`` and ``beta_B = beta(P_B)`` of eqs. 2.43-2.45, so eqs. 4.21-4.23 become
@@ -42,8 +42,9 @@ from ..errors import InputRangeError, ParameterError
 from ..fluid import BulkModulus
 from ..mechanics.dynamics import gravity_cylinder_forces, mass_matrix_cylinder
 from ..mechanics.kinematics import check_strokes, tool_jacobian
-from ..parameters.hydraulics import BAR, DRIVE_NAMES, DriveParams, drive_params
+from ..parameters.hydraulics import BAR, DriveParams, drive_params
 from ..parameters.mechanics import ArmParams
+from ..parameters.names import CYLINDERS
 from ..valve import opening
 from .qp import chamber_pressures, load_pressure_range, qp_constants
 
@@ -225,10 +226,10 @@ def _drive(drive: str | DriveParams) -> tuple[DriveParams, int]:
     params = drive_params(drive) if isinstance(drive, str) else drive
     if not isinstance(params, DriveParams):
         raise ParameterError(f"drive must be a drive name or DriveParams, got {drive!r}")
-    if params.name not in DRIVE_NAMES:
-        raise ParameterError(f"drive {params.name!r} is not one of {', '.join(DRIVE_NAMES)}; "
+    if params.name not in CYLINDERS:
+        raise ParameterError(f"drive {params.name!r} is not one of {', '.join(CYLINDERS)}; "
                              "its arm coordinates are unknown")
-    return params, DRIVE_NAMES.index(params.name)
+    return params, CYLINDERS.index(params.name)
 
 
 def operating_point(drive: str | DriveParams, strokes, x_v: float, *, p_s: float = 200 * BAR,
@@ -486,8 +487,7 @@ def step_comparison(drive: str | DriveParams, strokes, x_v0: float, dx_v: float,
     xx = list(x)
 
     def rhs(y, x_v):
-        spool = [0.0] * vc.n_spool
-        spool[vc._ix] = x_v
+        spool = vc.settled_spool(x_v)
         d, force, _ = vc.derivatives_and_outputs([*spool, y[0], y[1]], x_v, p_s, y[2], y[3])
         xx[index] = y[2]
         return [d[-2], d[-1], y[3], (force - _gravity_force(xx, index, p) - b * y[3]) / m_eq]

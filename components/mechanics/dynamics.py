@@ -16,8 +16,8 @@ with, summed over the four links b (eqs. 2.16-2.18),
   centre of mass with ``xdd = 0``, computed in closed form.
 - ``G = dP/dx`` with ``P = g sum_b m_b y_cb`` (eqs. 2.18, 2.26, 2.32).
 - cylinder forces enter by virtual work (generalised force of ``f_cyl`` on ``x`` is ``f_cyl``),
-  i.e. joint torques ``tau_i = f_i dd_i/dq_i`` (eq. A.41 read as in MODEL-NOTES); the tool force
-  enters through the tool-point Jacobian ``J_t = d O4 / dx``.
+  i.e. joint torques ``tau_i = f_i dd_i/dq_i`` (eq. A.41 as read in docs/model-notes.md); the
+  tool force enters through the tool-point Jacobian ``J_t = d O4 / dx``.
 
 The centre of mass of link 4 moves with the bucket stroke (eq. A.15); it is treated as a point
 mass ``m4`` at ``CM4(xp4)`` plus the constant inertia ``I4`` about it, whose kinetic energy the

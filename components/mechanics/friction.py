@@ -1,4 +1,4 @@
-"""Cylinder friction, eq. 7.39 as read in MODEL-NOTES (Tables C.4-C.7).
+"""Cylinder friction, eq. 7.39 as read in docs/model-notes.md (Tables C.4-C.7).
 
 ``F_f(v) = B v + tanh(v/c2) (F_c + F_s exp(-|v|/c1))`` opposes the stroke velocity ``v`` of each
 cylinder; it is part of the mechanics because the mechanics owns the velocity state. The

@@ -45,7 +45,8 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import InputRangeError
-from ..parameters.mechanics import CYLINDERS, ArmParams
+from ..parameters.mechanics import ArmParams
+from ..parameters.names import CYLINDERS
 from .dynamics import DynamicModel, dynamic_model, potential_energy, terms
 from .endstops import end_stop_kernel
 from .friction import friction_constants, friction_kernel

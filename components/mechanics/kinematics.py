@@ -21,8 +21,8 @@ coordinates are ``q = (theta1, theta2, d3, theta4)`` (rad, rad, m, rad), anti-cl
   itself is not usable: its coefficients are rounded to 0.1 in a badly conditioned monomial
   basis (a 0.05 change of the d^5 coefficient moves theta4 by 1.9 rad at d4 = 2 m); it drifts
   from the chain by up to 1.3 rad at full stroke and leaves the axes of Figure A.16. So the trig
-  chain is the model (a deliberate departure from the MODEL-NOTES default, which was "use the
-  polynomial if they disagree"); the tests check chain vs. printed polynomial near full
+  chain is the model, although the polynomial would be the obvious fallback where the two
+  disagree (docs/model-notes.md, eq. A.25); the tests check chain vs. printed polynomial near full
   retraction (< 0.06 rad for d4 < 1.30 m) and the chain's theta4 range against Figure A.16.
   The hot loop evaluates the same chain with its first and second derivatives propagated
   analytically through every acos/sqrt/cos (:func:`_bucket_jet`), so value and derivatives are
@@ -31,8 +31,8 @@ coordinates are ``q = (theta1, theta2, d3, theta4)`` (rad, rad, m, rad), anti-cl
   range, limits a degree-14 fit to 6e-5 rad.)
 
 Derivatives ``dq/dx`` are eq. A.30 (with its lost minus signs restored); the torque multipliers
-of eq. A.41 are ``M_ii = d d_i / d q_i = 1 / (dq_i/dx_i)`` by virtual work (MODEL-NOTES), which
-matches Figures A.17-A.19.
+of eq. A.41 are ``M_ii = d d_i / d q_i = 1 / (dq_i/dx_i)`` by virtual work (docs/model-notes.md,
+eq. A.41), which matches Figures A.17-A.19.
 
 Planar coordinates: ``e_k = (cos phi_k, sin phi_k)`` with ``phi1 = theta1``,
 ``phi2 = theta1 + theta2``, ``phi4 = phi2 + theta4``; ``n_k`` is ``e_k`` turned by +90 deg. Then
@@ -48,7 +48,8 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import InputRangeError
-from ..parameters.mechanics import CYLINDERS, ArmParams
+from ..parameters.mechanics import ArmParams
+from ..parameters.names import CYLINDERS
 
 
 def dh_matrix(alpha: float, a: float, d: float, theta: float) -> np.ndarray:

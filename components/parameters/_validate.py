@@ -1,7 +1,8 @@
 """Declarative, checked parameter fields for frozen dataclasses.
 
 Every thesis parameter is a dataclass field made with :func:`param`, which records its unit,
-its source (table or equation of the thesis, or a MODEL-NOTES decision) and its admissible range.
+its source (table or equation of the thesis, or a reading of ``docs/model-notes.md``) and its
+admissible range.
 :class:`Checked` validates every such field in ``__post_init__`` and raises
 :class:`~components.errors.ParameterError` naming the class, the field and the offending value.
 

@@ -22,11 +22,7 @@ from dataclasses import dataclass
 
 from ..errors import ParameterError
 from ._validate import Checked, param
-
-#: The three experiments of Chapters 5 and 8, in the order of Table 8.1.
-SCENARIO_NAMES = ("acceleration", "progressive", "abrupt")
-#: The three control laws of Chapters 6-8, in the order of Table 8.1.
-LAW_NAMES = ("p", "vff-pi-hp", "3smc")
+from .names import LAW_NAMES, SCENARIO_NAMES
 
 #: Dipper cylinder piston and rod diameters (Table A.1), m.
 DIPPER_PISTON_DIAMETER = 0.127
@@ -50,7 +46,7 @@ class CommonControlParams(Checked):
     position_resolution: float = param(
         1e-4, "m", "section 7.3.3 (position sensors resolve 0.1 mm)", gt=0.0,
         doc="measured strokes are rounded to the nearest multiple of this")
-    u_max: float = param(100.0, "%", "valve command range +-100 % (MODEL-NOTES conventions)",
+    u_max: float = param(100.0, "%", "valve command range +-100 % (model notes, conventions)",
                          gt=0.0, le=100.0)
     deadband_boom: float = param(
         15.0, "%", "eq. B.9, Figure B.6 (4WRKE dead band +-15 %)", ge=0.0, lt=100.0,

@@ -1,7 +1,7 @@
 """Hydraulic parameters of the rig: fluid, power unit, valves, cylinders and the four drives.
 
-Sources (thesis = ``shared/reference/thesis-backhoe-3smc-2013.txt``; errata readings from
-``shared/design/MODEL-NOTES.md``):
+Sources (the thesis, cited in full in ``docs/model-notes.md``, which also lists its errata and the
+readings used here):
 
 - cylinder dimensions: Table A.1;
 - initial volumes, air content, leakage and valve coefficient gains: Tables 3.1-3.4
@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 from ..errors import ParameterError
 from ._validate import Checked, param
+from .names import CYLINDERS
 
 BAR = 1.0e5
 """One bar in Pa."""
@@ -51,7 +52,7 @@ class FluidParams(Checked):
     c_ad: float = param(1.4, "-", "eq. 2.44 (adiabatic constant of air)", gt=0.0)
     p_atm: float = param(1.0e5, "Pa", "eq. 2.44 (P0, atmospheric pressure)", gt=0.0)
     p_abs_min: float = param(
-        1.0e3, "Pa", "MODEL-NOTES (floor of the absolute pressure in eq. 2.44)", gt=0.0,
+        1.0e3, "Pa", "model notes (floor of the absolute pressure in eq. 2.44)", gt=0.0,
         doc="The bulk-modulus formula uses max(p + p_atm, p_abs_min) so it never divides by 0.",
     )
 
@@ -74,7 +75,7 @@ class SpoolParams(Checked):
 class ValveParams(Checked):
     """A proportional directional valve (Appendix B) with the tuned gains of Tables 3.1-3.4.
 
-    Orifice flows (MODEL-NOTES reading of the equations after eq. 2.39)::
+    Orifice flows (the equations after eq. 2.39 as read in docs/model-notes.md)::
 
         Q_A =  K_A g_A o [sg(o) r(P_S - P_A) + sg(-o) r(P_A)]
         Q_B = -K_A sigma g_B o [sg(o) r(P_B) + sg(-o) r(P_S - P_B)]
@@ -85,12 +86,12 @@ class ValveParams(Checked):
 
     name: str = "4WRTE"
     k_a: float = param(flow_coefficient(100 * LPM), "m^3/(s*sqrt(Pa)*%)", "eq. B.7", gt=0.0)
-    sigma: float = param(0.5, "-", "Appendix B / MODEL-NOTES (K_B/K_A)", gt=0.0, le=1.0)
+    sigma: float = param(0.5, "-", "Appendix B / model notes (K_B/K_A)", gt=0.0, le=1.0)
     gain_a: float = param(1.0, "-", "Tables 3.1-3.4 (A-side valve coefficient gain)", gt=0.0)
     gain_b: float = param(1.0, "-", "Tables 3.1-3.4 (B-side valve coefficient gain)", gt=0.0)
     dead_band: float = param(0.0, "%", "Figure B.6 (spool overlap)", ge=0.0, lt=100.0)
     p_transition: float = param(
-        1.0 * BAR, "Pa", "MODEL-NOTES (square-root regularisation)", gt=0.0,
+        1.0 * BAR, "Pa", "model notes (square-root regularisation)", gt=0.0,
         doc="Below this pressure drop the orifice law is a smooth odd cubic with finite slope.",
     )
     command_delay: float = param(
@@ -118,7 +119,7 @@ class CylinderParams(Checked):
     v_a0: float = param(1.2e-3, "m^3", "Tables 3.1-3.4 (A-side volume at x_p = 0)", gt=0.0)
     v_b0: float = param(6.5e-3, "m^3", "Tables 3.1-3.4 (B-side volume at x_p = 0)", gt=0.0)
     c_leak: float = param(4e-14, "m^3/(Pa*s)", "Tables 3.1-3.4 (internal leakage)", ge=0.0)
-    v_min: float = param(1.0e-4, "m^3", "MODEL-NOTES (positive minimum chamber volume)", gt=0.0)
+    v_min: float = param(1.0e-4, "m^3", "model notes (positive minimum chamber volume)", gt=0.0)
 
     def _check_consistency(self) -> None:
         if self.rod_diameter >= self.piston_diameter:
@@ -152,7 +153,7 @@ class DriveParams(Checked):
     cylinder: CylinderParams = field(default_factory=CylinderParams)
     fluid: FluidParams = field(default_factory=FluidParams)
     p_floor: float = param(
-        -0.9e5, "Pa", "MODEL-NOTES (cavitation floor, 0.1 bar absolute)", le=0.0, gt=-1.0e5
+        -0.9e5, "Pa", "model notes (cavitation floor, 0.1 bar absolute)", le=0.0, gt=-1.0e5
     )
     p_ceiling: float = param(350 * BAR, "Pa", "hard pressure ceiling (chosen, valve rating)",
                              gt=0.0)
@@ -188,9 +189,9 @@ SPOOL_4WRKE = SpoolParams(f1=0.0, f2=75.0, zeta=0.6, delay=0.008)
 SPOOL_4WREE10 = SpoolParams(f1=30.0, f2=69.0, zeta=0.6)
 """4WREE10: first order at 30 Hz times second order 69 Hz, zeta 0.6 (eq. B.13)."""
 SPOOL_4WREE6 = SpoolParams(f1=40.0, f2=90.0, zeta=0.6)
-"""4WREE6: not printed in the thesis. Same structure as the 4WREE10 (MODEL-NOTES), chosen about
-30 % faster because the NS6 valve of Figure B.8 is the smaller direct-operated size; it drives
-the bucket, which holds still in every thesis scenario."""
+"""4WREE6: not printed in the thesis. Same structure as the 4WREE10 (docs/model-notes.md),
+chosen about 30 % faster because the NS6 valve of Figure B.8 is the smaller direct-operated
+size; it drives the bucket, which holds still in every thesis scenario."""
 
 VALVE_4WRKE = ValveParams(
     name="4WRKE", k_a=flow_coefficient(100 * LPM, 15.0), sigma=0.5, gain_a=0.9, gain_b=1.0,
@@ -208,9 +209,6 @@ VALVE_4WREE6 = ValveParams(
     name="4WREE6", k_a=flow_coefficient(32 * LPM), sigma=1.0, gain_a=1.05, gain_b=1.0,
     spool=SPOOL_4WREE6,
 )
-
-DRIVE_NAMES = ("boom", "dipper", "extender", "bucket")
-"""Drive order used everywhere in the project."""
 
 DRIVES: dict[str, DriveParams] = {
     # Table 3.1 and Table A.1: boom, 4WRKE
@@ -246,7 +244,8 @@ DRIVES: dict[str, DriveParams] = {
 
 VERIFICATION_COMMAND_DELAYS = {"boom": 0.0, "dipper": 0.034, "extender": 0.040, "bucket": 0.037}
 """Command delays added in the model verification of section 3.2 (s). Not used in the control
-scenarios, where the designed loops of Chapter 6 would be unstable with them (MODEL-NOTES)."""
+scenarios, where the designed loops of Chapter 6 would be unstable with them (docs/model-notes.md,
+section 3.2)."""
 
 
 def drive_params(name: str, **valve_changes) -> DriveParams:
@@ -259,7 +258,7 @@ def drive_params(name: str, **valve_changes) -> DriveParams:
         base = DRIVES[name]
     except KeyError:
         raise ParameterError(
-            f"unknown drive {name!r}; expected one of {', '.join(DRIVE_NAMES)}"
+            f"unknown drive {name!r}; expected one of {', '.join(CYLINDERS)}"
         ) from None
     if valve_changes:
         base = base.replace(valve=base.valve.replace(**valve_changes))
@@ -278,17 +277,17 @@ class PowerUnitParams(Checked):
     Model::
 
         Q_P = D_P n_m alpha_s                                   (eq. 2.46)
-        P_S' = beta_e(P_S)/V_C (Q_P - Q_V - C_LE P_S + Q_relief)  (eq. 2.46, MODEL-NOTES)
+        P_S' = beta_e(P_S)/V_C (Q_P - Q_V - C_LE P_S + Q_relief)  (eq. 2.46, model notes)
         U = K_P (P_cmd - P_S) + K_I int (P_cmd - P_S) dt          (eq. 2.49 plus integral action)
         alpha'' + 2 zeta_p w_p alpha' + w_p^2 alpha = w_p^2 clip(U, 0, 1)   (eq. 2.50)
 
     with the swash angle used by the pump clipped to [0, 1].
 
-    Reading of Table 3.5 (MODEL-NOTES asks for a defensible, stable set). As printed -
+    Reading of Table 3.5 (a physically defensible, stable set; docs/model-notes.md). As printed -
     ``K_P = 1e-6 1/Pa``, ``w_p = 1.8 Hz``, ``zeta_p = 10``, no integral action, with a leakage
     small enough to reach 200 bar - the linearised pressure loop at 200 bar has a phase margin
-    of 0.65 deg and a gain margin of 1 dB
-    (:func:`components.power_unit.loop_margins`), so it limit-cycles; with the printed leakage
+    of 0.65 deg and a gain margin of 1 dB (:func:`components.power_unit.loop_margins`), and
+    with less leakage (1e-12) it is unstable (-2.9 deg, -6.8 dB); with the printed leakage
     ``C_LE = 10e-10`` the pump cannot even reach 25 bar. A 10 bar droop (``K_P = 1e-6``) over a 3 l
     control volume needs a swash plate of several hundred Hz to be stable, which no pump has.
     A real pressure compensator is a hydraulic-mechanical servo whose stroking piston integrates
@@ -310,7 +309,7 @@ class PowerUnitParams(Checked):
                        ge=0.0)
     f_swash: float = param(20.0, "Hz", "reading of Table 3.5 (swash-plate eigenfrequency)", gt=0.0)
     zeta_swash: float = param(0.7, "-", "reading of Table 3.5 (swash-plate damping)", gt=0.0)
-    p_cmd: float = param(200e5, "Pa", "MODEL-NOTES (eq. 2.49 pressure command, 200 bar)", gt=0.0)
+    p_cmd: float = param(200e5, "Pa", "model notes (eq. 2.49 pressure command, 200 bar)", gt=0.0)
     p_relief: float = param(230e5, "Pa", "main relief valve cracking pressure (chosen)", gt=0.0)
     relief_conductance: float = param(2.4e-9, "m^3/(s*Pa)", "chosen: Q_P,max at 10 bar override",
                                       gt=0.0)

@@ -2,7 +2,7 @@
 
 Sources: Table 2.1 (DH parameters), Figure A.1 (fixed lengths in mm), Table A.1 (cylinders),
 eqs. A.12-A.15 (centres of mass, inertias), eqs. A.16-A.24 (linkage lengths and angles),
-Tables C.4-C.7 (final masses and friction), and the decisions of ``MODEL-NOTES.md``.
+Tables C.4-C.7 (final masses and friction), and the readings of ``docs/model-notes.md``.
 
 Lengths: where Figure A.1 gives a length in mm it is used (``|AO0| = 0.425``, ``|CO1| = 1.220``,
 ``|FH| = 0.487``, ...); otherwise the two-decimal value of Appendix A.4. With the Figure A.1
@@ -20,8 +20,7 @@ from dataclasses import dataclass, field
 
 from ..errors import ParameterError
 from ._validate import Checked, param
-
-CYLINDERS = ("boom", "dipper", "extender", "bucket")
+from .names import CYLINDERS
 
 
 @dataclass(frozen=True)
@@ -88,9 +87,10 @@ class MassParams(Checked):
     Centres of mass are in the DH frame of their link (eqs. A.12-A.15): CM1 in frame 1,
     CM2 along z2 of frame 2, CM3 in frame 3, CM4 in frame 4 as the polynomials of eq. A.15 in the
     bucket stroke ``xp4`` (Table C.4's constant -0.6089 is outside the search range of Table C.1
-    and is not used, MODEL-NOTES). Table C.1 prints the linear x-coefficient as +0.0648 where
-    eq. A.15 prints -0.065; the A.15 sign is kept: it spans 0.855 -> 0.70 m over the stroke,
-    which fills the 0.7-0.9 m axis of Figure A.9, while +0.0648 would stay within 0.79-0.86 m.
+    and is not used, see docs/model-notes.md). Table C.1 prints the linear x-coefficient as
+    +0.0648 where eq. A.15 prints -0.065; the A.15 sign is kept: it spans 0.855 -> 0.70 m over
+    the stroke, which fills the 0.7-0.9 m axis of Figure A.9, while +0.0648 would stay within
+    0.79-0.86 m.
     Inertias are about the centre of mass, about the joint axes (parallel to z0); they are the
     CAD values of Appendix A.3, not rescaled to the Appendix C masses.
     """
@@ -119,7 +119,7 @@ class MassParams(Checked):
 
 @dataclass(frozen=True)
 class CylinderFriction(Checked):
-    """Friction of one cylinder, eq. 7.39 as read in MODEL-NOTES.
+    """Friction of one cylinder, eq. 7.39 as read in docs/model-notes.md.
 
     ``F_f = B v + tanh(v/c2) (F_c + F_s exp(-|v|/c1))``. ``c2`` is not in the thesis: 2 mm/s is
     chosen. It is below the Stribeck velocities of the dipper (5.1 mm/s), extender (10.1 mm/s)
@@ -127,8 +127,8 @@ class CylinderFriction(Checked):
     speeds (0.1-0.2 m/s), so the friction is Coulomb-like where the thesis model is, while
     staying smooth. The integrator treats its slope implicitly, so it is stable at rest with
     the 1 ms step; with 1 mm/s the internal-step sensitivity over the dipper trajectory was
-    1.4 um (above the 1 um target of issue 3), with 2 mm/s it is 0.34 um (see
-    :mod:`components.mechanics.integration`). Below ``c2`` the model creeps instead of
+    1.4 um (above the 1 um accuracy target of the integration tests), with 2 mm/s it is
+    0.34 um (see :mod:`components.mechanics.integration`). Below ``c2`` the model creeps instead of
     sticking: an unbalanced force ``F < F_c + F_s`` gives ``v ~ c2 atanh(F/(F_c + F_s))``.
     """
 
@@ -136,7 +136,7 @@ class CylinderFriction(Checked):
     Fc: float = param(0.0, "N", "Tables C.4-C.7", ge=0.0)
     Fs: float = param(0.0, "N", "Tables C.4-C.7", ge=0.0)
     c1: float = param(0.01, "m/s", "Tables C.4-C.7 (Stribeck velocity)", gt=0.0)
-    c2: float = param(2e-3, "m/s", "chosen, MODEL-NOTES eq. 7.39 (tanh smoothing)",
+    c2: float = param(2e-3, "m/s", "chosen, model notes eq. 7.39 (tanh smoothing)",
                       gt=0.0)
 
 
@@ -244,10 +244,10 @@ class ChainParams(Checked):
 
     The thesis gives neither mass nor length. Chosen: a 3.5 m chain of 30 kg/m (105 kg, a
     heavy short-link chain), its free end lying on the ground. The lifted length is the tool
-    height above ground, so the lifted weight grows from 0 to 1.03 kN as the tool rises from
-    the ground to 3.5 m above it (the span of the Chapter 5 dipper motion, dipper stroke
-    0.5 -> 0.05 m). ``ground_y`` places the ground in the base frame (O0 about 1 m above
-    ground; chosen, not in the thesis).
+    height above ground, so the lifted weight grows with it: from 35 N at dipper stroke 0.5 m
+    (tool 0.12 m above ground) to 0.95 kN at 0.05 m (3.22 m), the span of the Chapter 5 dipper
+    motion - the chain (1.03 kN in all) is never lifted completely. ``ground_y`` places the
+    ground in the base frame (O0 about 1 m above ground; chosen, not in the thesis).
     """
 
     density: float = param(30.0, "kg/m", "chosen (Section 5.1 gives no value)", gt=0.0)

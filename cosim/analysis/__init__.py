@@ -1,1 +1,1 @@
-"""Plots and result adapters for the design-analysis tools of components.analysis (issue 7)."""
+"""Plots and result adapters for the design-analysis tools of components.analysis."""

@@ -21,8 +21,9 @@ from components.analysis.linear import linear_drive, step_comparison, worst_case
 from components.analysis.qp import valve_limits
 from components.analysis.workspace import tool_workspace
 from components.parameters.control import PParams, VffPiHpParams
-from components.parameters.hydraulics import BAR, DRIVE_NAMES, drive_params
+from components.parameters.hydraulics import BAR, drive_params
 from components.parameters.mechanics import ChainParams, PalletParams
+from components.parameters.names import CYLINDERS
 
 from ..campaign import run_campaign
 from ..results import RunResult
@@ -45,7 +46,7 @@ def posture(drive: str, x_p: float | None = None) -> tuple[float, float, float, 
     """The scenarios' hold posture (dipper at 0.5 m) with ``drive`` at ``x_p``."""
     x = list(SCENARIOS["acceleration"].initial_strokes(0.5))
     if x_p is not None:
-        x[DRIVE_NAMES.index(drive)] = x_p
+        x[CYLINDERS.index(drive)] = x_p
     return tuple(x)
 
 
