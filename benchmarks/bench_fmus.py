@@ -1,7 +1,7 @@
 """Microseconds per doStep of each FMU through fmpy, with one setReal of all inputs before and
 one getReal of all outputs after each step (what a master does per FMU per step).
 
-Run: ``python benchmarks/bench_fmus.py [--out build]`` (builds the FMUs when missing). Prints
+Run: ``python benchmarks/bench_fmus.py [--build-dir DIR]`` (builds the FMUs when missing). Prints
 the best of three repeats of 3000 steps; targets: ValveCylinder <= 40 us, BackhoeMechanics
 <= 120 us, the others <= 20 us.
 """
@@ -13,13 +13,12 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from fmu_util import Fmu  # noqa: E402
 
-import build  # noqa: E402
+from components.parameters.names import CYLINDERS  # noqa: E402
+from cosim.build import build_all  # noqa: E402
 
 N = 3000
 TARGET = {"ValveCylinder": 40.0, "BackhoeMechanics": 120.0}
@@ -42,8 +41,7 @@ def bench(path: Path, fmu_type: str) -> float:
     in_vrs = [v.valueReference for v in ins]
     values = [float(v.start) if v.start is not None else 0.0 for v in ins]
     if fmu_type == "BackhoeMechanics":
-        values = f.get(*[f"f_hold_{c}" for c in ("boom", "dipper", "extender", "bucket")]) + [
-            0.0, 0.0]
+        values = f.get(*[f"f_hold_{c}" for c in CYLINDERS]) + [0.0, 0.0]
     fmu = f.fmu
     best = float("inf")
     k = 0
@@ -62,9 +60,10 @@ def bench(path: Path, fmu_type: str) -> float:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--out", type=Path, default=ROOT / "build")
+    ap.add_argument("--build-dir", type=Path, default=None,
+                    help="build folder (default: the package's default build folder)")
     args = ap.parse_args(argv)
-    paths = build.build_all(args.out, quiet=True)
+    paths = build_all(args.build_dir, quiet=True)
     print(f"{'FMU':<22}{'us per doStep':>14}{'target':>9}")
     for fmu_type in INIT:
         us = bench(paths[fmu_type], fmu_type)
