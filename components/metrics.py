@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputRangeError
+from .parameters.names import LAW_NAMES, SCENARIO_NAMES
 
 
 @dataclass(frozen=True)
@@ -46,9 +47,6 @@ class ThesisResult:
     peak: float
     figure: str
 
-
-SCENARIOS = ("acceleration", "progressive", "abrupt")
-CONTROLLERS = ("p", "vff-pi-hp", "3smc")
 
 #: Table 8.1 with corrected headers (first number RMS, second peak), m.
 THESIS_TABLE_8_1: dict[tuple[str, str], ThesisResult] = {
@@ -138,13 +136,13 @@ def tracking_metrics(x_ref, x, t=None, t_start: float | None = None,
 
 
 def thesis_result(scenario: str, controller: str) -> ThesisResult:
-    """Table 8.1 entry for a scenario and controller (names as in :data:`SCENARIOS`,
-    :data:`CONTROLLERS`)."""
+    """Table 8.1 entry for a scenario and controller (names of
+    :mod:`components.parameters.names`)."""
     try:
         return THESIS_TABLE_8_1[(scenario, controller)]
     except KeyError:
         raise KeyError(f"no Table 8.1 entry for scenario {scenario!r}, controller "
-                       f"{controller!r}; scenarios {SCENARIOS}, controllers {CONTROLLERS}"
+                       f"{controller!r}; scenarios {SCENARIO_NAMES}, controllers {LAW_NAMES}"
                        ) from None
 
 
@@ -155,8 +153,6 @@ def ratio_to_thesis(scenario: str, controller: str, ours: TrackingMetrics) -> di
 
 
 __all__ = [
-    "CONTROLLERS",
-    "SCENARIOS",
     "THESIS_FIGURES_8",
     "THESIS_TABLE_8_1",
     "ThesisResult",

@@ -1,39 +1,48 @@
-"""Runs of scenario x controller, alone or as a campaign in parallel processes.
+"""Runs of scenario x controller, alone or as a campaign, each in a worker process of its own.
 
 Each run writes ``DIR/<scenario>_<controller>.csv`` (time series, see :mod:`cosim.results`) and
-``DIR/<scenario>_<controller>.png`` (Figures 8.2-8.10 style); the campaign writes
-``DIR/summary.json``. A run that fails keeps what it recorded up to the failure, says why in its
-summary row, and the other runs go on - also when a worker process dies.
+``.png`` (Figures 8.2-8.10 style) when it completes, ``<stem>.partial.csv`` otherwise; the
+campaign keeps ``DIR/summary.json`` consistent with the files: one entry per run and engine,
+its status (complete, failed, crashed, timeout, interrupted), its metrics and its files. A run
+that does not complete never replaces the files of an earlier complete run of the same
+scenario, controller and engine; its entry then keeps that run as ``previous``. Everything is
+checked before the first run starts (output folder, options, system file); how the runs are
+isolated is :mod:`cosim.runner`.
 """
 
 from __future__ import annotations
 
-import multiprocessing
+import json
 import os
-import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
+import tempfile
 from pathlib import Path
 
 from components.metrics import THESIS_TABLE_8_1
+from components.parameters.names import LAW_NAMES, SCENARIO_NAMES
 
-from .results import RunResult, write_summary
-from .scenarios import CONTROLLERS, SCENARIOS
+from .results import write_summary
+from .runner import Job, Runner, default_timeout
 
 ENGINES = ("cosim", "reference")
 """Simulation engines: the FMU co-simulation (default) and the monolithic reference."""
 
 
-def simulate(engine: str, scenario: str, controller: str, duration: float | None = None,
-             **options) -> RunResult:
-    """Run one scenario x controller on ``engine`` and return its result.
+class CampaignError(ValueError):
+    """A campaign cannot start: the message names the option, path or value."""
 
-    ``options`` go to the engine: for ``cosim`` ``ssp``, ``replace``, ``coupling``.
+
+def simulate(engine: str, scenario: str, controller: str, duration: float | None = None,
+             **options):
+    """Run one scenario x controller on ``engine`` in this process and return its result.
+
+    ``options`` go to the engine: for ``cosim`` ``ssp``, ``replace``, ``coupling``, and for
+    both ``recorder`` and ``should_stop`` (see :func:`cosim.engine.run_cosim`).
     """
     if engine == "reference":
         from .reference import ReferenceSimulation
 
-        return ReferenceSimulation(scenario, controller, duration=duration, **options).run()
+        run = {k: options.pop(k) for k in ("recorder", "should_stop") if k in options}
+        return ReferenceSimulation(scenario, controller, duration=duration, **options).run(**run)
     if engine == "cosim":
         from .engine import run_cosim
 
@@ -41,96 +50,174 @@ def simulate(engine: str, scenario: str, controller: str, duration: float | None
     raise ValueError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
 
 
-def run_and_write(engine: str, scenario: str, controller: str, out: str,
-                  duration: float | None = None, options: dict | None = None) -> dict:
-    """Worker: simulate, write CSV and PNG, return the summary row (never raises)."""
-    stem = f"{scenario}_{controller}"
-    out_dir = Path(out)
+def prepare_output(out: str | Path) -> Path:
+    """The output folder, created and tested writable; :class:`CampaignError` otherwise."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise CampaignError(f"--out {out}: exists and is not a folder")
     try:
-        result = simulate(engine, scenario, controller, duration, **(options or {}))
-    except Exception as exc:  # a run must not take the campaign down
-        return {"scenario": scenario, "controller": controller, "engine": engine,
-                "rms_error_m": None, "peak_error_m": None, "sim_time_s": 0.0,
-                "wall_time_s": None, "error": f"{type(exc).__name__}: {exc}",
-                "traceback": traceback.format_exc(limit=5)}
-    from .plots import plot_run
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".write-test-"):
+            pass
+    except OSError as exc:
+        raise CampaignError(f"--out {out}: not a writable folder ({exc.strerror or exc})") \
+            from None
+    return out
 
-    row = result.summary()
-    row["csv"] = str(result.write_csv(out_dir / f"{stem}.csv").name)
-    row["png"] = str(plot_run(result, out_dir / f"{stem}.png").name)
-    row["nan"] = result.has_nan()
-    return row
+
+def check_options(engine: str, scenarios, controllers, duration, timeout, jobs,
+                  options: dict) -> None:
+    """Every option of a campaign, checked before anything runs (errors name the option)."""
+    if engine not in ENGINES:
+        raise CampaignError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
+    for s in scenarios:
+        if s not in SCENARIO_NAMES:
+            raise CampaignError(f"unknown scenario {s!r}; expected one of "
+                                f"{', '.join(SCENARIO_NAMES)}")
+    for c in controllers:
+        if c not in LAW_NAMES:
+            raise CampaignError(f"unknown controller {c!r}; expected one of "
+                                f"{', '.join(LAW_NAMES)}")
+    from .engine import check_duration
+
+    if duration is not None:
+        try:
+            check_duration(duration)
+        except ValueError as exc:
+            raise CampaignError(f"--duration: {exc}") from None
+    if timeout is not None and not (isinstance(timeout, (int, float)) and timeout > 0
+                                    and timeout < float("inf")):
+        raise CampaignError(f"--timeout must be a positive number of seconds, got {timeout!r}")
+    if jobs is not None and not (isinstance(jobs, int) and jobs >= 1):
+        raise CampaignError(f"--jobs must be a whole number >= 1, got {jobs!r}")
+    if engine == "cosim":
+        from .ssp import SystemDescriptionError, check_system, read_system, replace_fmu
+
+        ssp = options.get("ssp")
+        if ssp is None:
+            raise CampaignError("cosim needs a system file (ssp option)")
+        with tempfile.TemporaryDirectory(prefix="backhoe_check_") as tmp:
+            try:
+                system = read_system(ssp, tmp)
+                for inst, path in (options.get("replace") or {}).items():
+                    system = replace_fmu(system, inst, path)
+                check_system(system)
+            except SystemDescriptionError as exc:
+                raise CampaignError(str(exc)) from None
+    elif options.get("replace") or options.get("ssp"):
+        raise CampaignError("--replace and --ssp apply to --engine cosim only")
 
 
 def run_campaign(engine: str, scenarios=None, controllers=None, out: str | Path = "results",
                  jobs: int | None = None, duration: float | None = None,
-                 progress: bool = True, options: dict | None = None) -> list[dict]:
-    """Run every scenario x controller in parallel processes; write ``summary.json``.
+                 progress: bool = True, options: dict | None = None,
+                 timeout: float | None = None, resume: bool = False) -> list[dict]:
+    """Run every scenario x controller in worker processes; update ``summary.json``.
 
-    Returns the summary rows in the order of Table 8.1. For the co-simulation the FMUs are
-    built first (once, here) when they are missing or stale.
+    Returns the summary rows of this campaign in the order of Table 8.1 (:class:`Campaign`
+    also tells which signal stopped it, if one did). With ``resume``, runs whose complete
+    results with the same settings are already in ``out`` are not run again.
     """
-    options = dict(options or {})
-    if engine == "cosim":
-        from .engine import ensure_built
+    return Campaign(engine, scenarios, controllers, out, jobs, duration, progress, options,
+                    timeout, resume).run()
 
-        options["ssp"] = str(ensure_built(options.get("ssp")))
-    scenarios = list(scenarios or SCENARIOS)
-    controllers = list(controllers or CONTROLLERS)
-    for s in scenarios:
-        if s not in SCENARIOS:
-            raise ValueError(f"unknown scenario {s!r}; expected one of {', '.join(SCENARIOS)}")
-    for c in controllers:
-        if c not in CONTROLLERS:
-            raise ValueError(
-                f"unknown controller {c!r}; expected one of {', '.join(CONTROLLERS)}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    todo = [(s, c) for s in scenarios for c in controllers]
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
-    rows: dict[tuple[str, str], dict] = {}
-    bar = _progress(len(todo), progress)
-    while todo:
-        pending = list(todo)
-        todo = []
+
+class Campaign:
+    """A campaign's checked settings and its run (see :func:`run_campaign`)."""
+
+    def __init__(self, engine, scenarios=None, controllers=None, out="results", jobs=None,
+                 duration=None, progress=True, options=None, timeout=None, resume=False):
+        self.engine = engine
+        self.scenarios = list(scenarios or SCENARIO_NAMES)
+        self.controllers = list(controllers or LAW_NAMES)
+        self.options = dict(options or {})
+        if engine == "cosim":
+            from .engine import ensure_built
+
+            self.options["ssp"] = str(ensure_built(self.options.get("ssp")))
+        check_options(engine, self.scenarios, self.controllers, duration, timeout, jobs,
+                      self.options)
+        self.out = prepare_output(out)
+        self.duration = duration
+        self.timeout = timeout
+        self.jobs = jobs
+        self.progress = progress
+        self.resume = resume
+        self.stopped_by: int | None = None
+        self.skipped: list[dict] = []
+
+    def jobs_to_run(self) -> list[Job]:
+        from .scenarios import get_scenario
+
+        jobs = []
+        for s in self.scenarios:
+            d = float(self.duration if self.duration is not None else get_scenario(s).duration)
+            for c in self.controllers:
+                jobs.append(Job(self.engine, s, c, str(self.out), d, self.options,
+                                self.timeout or default_timeout(self.engine, d)))
+        # the longest runs first, so that no core idles at the end
+        return sorted(jobs, key=lambda j: -j.duration)
+
+    def run(self) -> list[dict]:
+        jobs = self.jobs_to_run()
+        previous = read_summary(self.out / "summary.json")
+        if self.resume:
+            done = [j for j in jobs if _complete(previous.get(j.key), j, self.out)]
+            self.skipped = [previous[j.key] for j in done]
+            jobs = [j for j in jobs if j not in done]
+        workers = max(1, min(self.jobs or os.cpu_count() or 1, len(jobs) or 1))
+        bar = _progress(len(jobs), self.progress)
+        runner = Runner(workers, on_result=lambda row: bar.update(1))
         try:
-            # fresh interpreters (spawn): no state of this process - loaded FMU libraries,
-            # BLAS threads - is inherited by the workers
-            ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-                futures = {pool.submit(run_and_write, engine, s, c, str(out), duration,
-                                       options): (s, c)
-                           for s, c in pending}
-                for fut in as_completed(futures):
-                    key = futures[fut]
-                    try:
-                        rows[key] = fut.result()
-                    except BrokenProcessPool:
-                        raise
-                    except Exception as exc:
-                        rows[key] = _failed_row(engine, key, f"{type(exc).__name__}: {exc}")
-                    bar.update(1)
-        except BrokenProcessPool:
-            # a worker died (e.g. a crashing FMU): blame the runs that did not report, retry
-            # the others alone so one crash cannot take their results
-            missing = [k for k in pending if k not in rows]
-            if len(missing) == 1 or jobs == 1:
-                for k in missing:
-                    rows[k] = _failed_row(engine, k, "worker process died")
-                    bar.update(1)
-            else:
-                todo = missing
-                jobs = 1
-    bar.close()
-    ordered = [rows[(s, c)] for s in scenarios for c in controllers]
-    write_summary(out / "summary.json", ordered, {"engine": engine})
-    return ordered
+            rows = runner.run(jobs)
+        finally:
+            bar.close()
+        self.stopped_by = runner.stopped_by
+        merged = merge_summary(previous, rows)
+        write_summary(self.out / "summary.json", list(merged.values()),
+                      {"stopped_by": _signal(self.stopped_by)})
+        by_key = {(r["scenario"], r["controller"], r["engine"]): r for r in rows + self.skipped}
+        order = [(s, c, self.engine) for s in SCENARIO_NAMES for c in LAW_NAMES]
+        return [by_key[k] for k in order if k in by_key]
 
 
-def _failed_row(engine, key, msg):
-    s, c = key
-    return {"scenario": s, "controller": c, "engine": engine, "rms_error_m": None,
-            "peak_error_m": None, "sim_time_s": 0.0, "wall_time_s": None, "error": msg}
+def _signal(signum):
+    from .runner import signal_name
+
+    return None if signum is None else signal_name(signum)
+
+
+def read_summary(path: Path) -> dict[tuple, dict]:
+    """The entries of an existing ``summary.json`` by (scenario, controller, engine)."""
+    try:
+        doc = json.loads(Path(path).read_text())
+        return {(r["scenario"], r["controller"], r.get("engine", "cosim")): r
+                for r in doc.get("runs", [])}
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+
+
+def merge_summary(previous: dict[tuple, dict], rows: list[dict]) -> dict[tuple, dict]:
+    """``previous`` updated with ``rows``; a run that did not complete keeps the complete run it
+    would have replaced as ``previous`` (whose files stay)."""
+    merged = dict(previous)
+    for r in rows:
+        key = (r["scenario"], r["controller"], r["engine"])
+        old = previous.get(key)
+        if r.get("status") != "complete" and old is not None:
+            keep = old if old.get("status", "complete") == "complete" else old.get("previous")
+            if keep is not None:
+                r = {**r, "previous": {k: v for k, v in keep.items() if k != "previous"}}
+        merged[key] = r
+    order = {(s, c): i for i, (s, c) in enumerate((s, c) for s in SCENARIO_NAMES
+                                                  for c in LAW_NAMES)}
+    return dict(sorted(merged.items(), key=lambda kv: (kv[0][2], order.get(kv[0][:2], 99))))
+
+
+def _complete(entry: dict | None, job: Job, out: Path) -> bool:
+    return (entry is not None and entry.get("status") == "complete"
+            and entry.get("config") == json.loads(json.dumps(job.config()))
+            and (out / f"{job.stem}.csv").exists())
 
 
 class _NoBar:
@@ -142,7 +229,7 @@ class _NoBar:
 
 
 def _progress(total: int, enabled: bool):
-    if not enabled:
+    if not enabled or total == 0:
         return _NoBar()
     from tqdm import tqdm
 
@@ -156,17 +243,19 @@ def _fmt(v, spec=".3g") -> str:
 def format_table(rows: list[dict]) -> str:
     """Our RMS and peak errors beside Table 8.1 (corrected headers: RMS first, then peak)."""
     head = (f"{'scenario':<13}{'controller':<11}{'RMS [m]':>10}{'thesis':>10}{'ratio':>7}"
-            f"{'peak [m]':>10}{'thesis':>10}{'ratio':>7}  note")
+            f"{'peak [m]':>10}{'thesis':>10}{'ratio':>7}  status")
     lines = [head, "-" * len(head)]
     for r in rows:
         th = THESIS_TABLE_8_1.get((r["scenario"], r["controller"]))
         rms, peak = r.get("rms_error_m"), r.get("peak_error_m")
         ratio_rms = rms / th.rms if (th and rms is not None) else None
         ratio_peak = peak / th.peak if (th and peak is not None) else None
-        note = r.get("error") or ""
+        note = r.get("status", "")
+        if r.get("error"):
+            note += f": {r['error']}"
         lines.append(
             f"{r['scenario']:<13}{r['controller']:<11}{_fmt(rms):>10}"
             f"{_fmt(th.rms if th else None):>10}{_fmt(ratio_rms, '.2f'):>7}"
             f"{_fmt(peak):>10}{_fmt(th.peak if th else None):>10}"
-            f"{_fmt(ratio_peak, '.2f'):>7}  {note[:60]}")
+            f"{_fmt(ratio_peak, '.2f'):>7}  {note[:70]}")
     return "\n".join(lines)

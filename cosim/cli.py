@@ -33,7 +33,7 @@ from components.errors import ParameterError
 from components.parameters.control import PParams, VffPiHpParams
 from components.parameters.names import CYLINDERS
 
-from .campaign import ENGINES, format_table, run_and_write, run_campaign
+from .campaign import ENGINES, Campaign, CampaignError, format_table
 from .scenarios import CONTROLLERS, SCENARIOS
 
 
@@ -59,6 +59,12 @@ def _parser() -> argparse.ArgumentParser:
                         help="output folder (default: %(default)s)")
         sp.add_argument("--duration", type=float, default=None,
                         help="simulated time in s (default: the scenario's length)")
+        sp.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
+                        help="wall-time limit of each run (default: from the run's length, "
+                             "60 s + 3 s per simulated s for cosim, 15 s for the reference)")
+        sp.add_argument("--resume", action="store_true",
+                        help="keep the complete results of earlier runs with the same "
+                             "settings in --out and run only the others")
 
     c = sub.add_parser("campaign", help="run scenarios x controllers in parallel")
     common(c)
@@ -148,9 +154,14 @@ def _analyze(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    if args.duration is not None and not args.duration > 0:
-        print(f"error: --duration must be > 0 s, got {args.duration}", file=sys.stderr)
-        return 2
+    if getattr(args, "duration", None) is not None:
+        from .engine import check_duration
+
+        try:
+            check_duration(args.duration)
+        except ValueError as exc:
+            print(f"error: --duration: {exc}", file=sys.stderr)
+            return 2
     if args.command == "analyze":
         return _analyze(args)
     if args.command == "build":
@@ -194,19 +205,33 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --replace, --ssp and --build-dir apply to --engine cosim only",
               file=sys.stderr)
         return 2
-    if args.command == "campaign":
-        rows = run_campaign(args.engine, args.scenario, args.controller, args.out,
-                            jobs=args.jobs, duration=args.duration,
-                            progress=not args.no_progress, options=options)
-    else:
-        rows = [run_and_write(args.engine, args.scenario, args.controller, str(args.out),
-                              args.duration, options)]
-        from .results import write_summary
-
-        write_summary(args.out / "summary.json", rows, {"engine": args.engine})
+    single = args.command == "run"
+    try:
+        campaign = Campaign(args.engine, [args.scenario] if single else args.scenario,
+                            [args.controller] if single else args.controller, args.out,
+                            jobs=1 if single else args.jobs, duration=args.duration,
+                            progress=not (single or args.no_progress), options=options,
+                            timeout=args.timeout, resume=args.resume)
+    except CampaignError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    rows = campaign.run()
     print(format_table(rows))
     print(f"\nresults in {args.out.resolve()} (summary.json, CSV time series, PNG plots)")
-    failed = [r for r in rows if r.get("error")]
-    for r in failed:
-        print(f"FAILED {r['scenario']}/{r['controller']}: {r['error']}", file=sys.stderr)
-    return 1 if failed else 0
+    for r in rows:
+        if r.get("status") not in ("complete", None):
+            print(f"{r['status'].upper()} {r['scenario']}/{r['controller']}: {r['error']}",
+                  file=sys.stderr)
+    if campaign.skipped:
+        print(f"{len(campaign.skipped)} complete run(s) kept from before (--resume)")
+    if campaign.stopped_by is not None:
+        print(f"stopped by {_signal_name(campaign.stopped_by)}: finished runs are in "
+              "summary.json", file=sys.stderr)
+        return 128 + campaign.stopped_by
+    return 1 if any(r.get("status") != "complete" for r in rows) else 0
+
+
+def _signal_name(signum: int) -> str:
+    from .runner import signal_name
+
+    return signal_name(signum)

@@ -9,6 +9,10 @@ controller computed from it.
 
 from __future__ import annotations
 
+import json
+import math
+import shutil
+import tempfile
 import time
 from pathlib import Path
 
@@ -81,47 +85,82 @@ class Recorder:
 def run_cosim(scenario: str, controller: str, duration: float | None = None,
               ssp: str | Path | None = None, replace: dict[str, str] | None = None,
               coupling: str = "gauss-seidel", step_size: float = 1e-3,
-              events=(), order=None) -> RunResult:
-    """Run one scenario x controller through the FMUs; never raises for a failed run.
+              events=(), order=None, recorder=None, should_stop=None, probe=None,
+              workdir: str | Path | None = None) -> RunResult:
+    """Run one scenario x controller through the FMUs.
+
+    A bad system or option raises (:class:`~cosim.ssp.SystemDescriptionError`, ``ValueError``)
+    before the first step. A failure mid-run (an FMU error) stops the run: the rows recorded so
+    far are kept and ``result.error`` names the instance, the time and the FMU's log.
 
     ``events`` are manipulators ``f(execution, t)`` called before every step (timed scenario
-    events: parameter changes, input overrides). A failure mid-run (an FMU error or crash)
-    stops the run: the rows recorded so far are kept and ``result.error`` names the instance,
-    the time and the FMU's log.
+    events: parameter changes, input overrides). ``recorder`` receives the rows (default: an
+    in-memory :class:`RunResult`; a :class:`~cosim.results.StreamingResult` writes them to
+    disk as they come); ``should_stop()`` is asked before every step (an interrupt ends the run
+    there, ``result.error`` says so); ``probe`` (:class:`~cosim.results.Probe`) is kept current
+    with the instance being called. The system and the FMUs are unpacked into ``workdir``
+    (default: a temporary folder, removed at the end).
     """
     wall0 = time.perf_counter()
     sc = get_scenario(scenario)
-    duration = sc.duration if duration is None else float(duration)
-    system = read_system(ensure_built(Path(ssp) if ssp else None))
-    for inst, path in (replace or {}).items():
-        system = replace_fmu(system, inst, path)
-    fmus = check_system(system)
-    missing = [f"{inst}.{v}" for inst, names in RECORDED.items() for v in names
-               if v not in fmus[inst].variables]
-    if missing:
-        raise SystemDescriptionError(f"the run records {', '.join(missing)}, which the "
-                                     "system's FMUs do not offer")
-    n = int(round(duration / step_size))
-    result = RunResult.empty(scenario, controller, "cosim", n + 1)
-    ex = Execution(system, fmus, step_size=step_size, coupling=coupling, order=order,
-                   parameters=run_parameters(scenario, controller), outputs=RECORDED)
-    rec = Recorder(result)
-    ex.manipulators.append(rec.before)
-    ex.manipulators.extend(events)
-    ex.observers.append(rec.after)
-    error = None
+    duration = check_duration(sc.duration if duration is None else duration, step_size)
+    tmp = None
+    if workdir is None:
+        workdir = tmp = Path(tempfile.mkdtemp(prefix="backhoe_run_"))
     try:
-        ex.setup()
-        ex.initialize()
-        for _ in range(n):
-            ex.do_step()
-        rec.final(ex)
-    except CosimError as exc:
-        error = f"cosim {scenario}/{controller}: {exc}"
-        result.truncate(rec.k)
+        system = read_system(ensure_built(Path(ssp) if ssp else None), Path(workdir) / "system")
+        for inst, path in (replace or {}).items():
+            system = replace_fmu(system, inst, path)
+        fmus = check_system(system)
+        missing = [f"{inst}.{v}" for inst, names in RECORDED.items() for v in names
+                   if v not in fmus[inst].variables]
+        if missing:
+            raise SystemDescriptionError(f"the run records {', '.join(missing)}, which the "
+                                         "system's FMUs do not offer")
+        n = int(round(duration / step_size))
+        result = recorder if recorder is not None else RunResult.empty(
+            scenario, controller, "cosim", n + 1)
+        ex = Execution(system, fmus, step_size=step_size, coupling=coupling, order=order,
+                       parameters=run_parameters(scenario, controller), outputs=RECORDED,
+                       workdir=Path(workdir) / "fmus")
+        ex.probe = probe
+        (Path(workdir) / "order.json").write_text(json.dumps(ex.order))  # names the probe's index
+        rec = Recorder(result)
+        ex.manipulators.append(rec.before)
+        ex.manipulators.extend(events)
+        ex.observers.append(rec.after)
+        error = None
+        try:
+            ex.setup()
+            ex.initialize()
+            for _ in range(n):
+                if should_stop is not None and should_stop():
+                    error = f"cosim {scenario}/{controller}: interrupted at t = {ex.time:.6g} s"
+                    break
+                ex.do_step()
+            else:
+                rec.final(ex)
+        except CosimError as exc:
+            error = f"cosim {scenario}/{controller}: {exc}"
+            result.truncate(rec.k)
+        finally:
+            ex.terminate()
+        result.info.update(coupling=coupling, fmu_call_time_s=ex.fmu_call_time(),
+                           init_passes=ex.init_passes)
+        result.finish(wall_time=time.perf_counter() - wall0, error=error)
+        return result
     finally:
-        ex.terminate()
-    result.info.update(coupling=coupling, fmu_call_time_s=ex.fmu_call_time(),
-                       init_passes=ex.init_passes)
-    result.finish(wall_time=time.perf_counter() - wall0, error=error)
-    return result
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def check_duration(duration, step_size: float = 1e-3) -> float:
+    """A run length in s: finite and at least one communication step; ValueError otherwise."""
+    try:
+        d = float(duration)
+    except (TypeError, ValueError):
+        raise ValueError(f"duration must be a number of seconds, got {duration!r}") from None
+    if not (math.isfinite(d) and d >= step_size * (1.0 - 1e-9)):
+        raise ValueError(f"duration must be finite and at least one step ({step_size:g} s), "
+                         f"got {duration!r}")
+    return d

@@ -5,8 +5,10 @@ description (:class:`cosim.ssp.SystemSpec`); the calls go through :mod:`cosim.fm
 
 Algorithm (after libcosim's ``fixed_step_algorithm``)
 -----------------------------------------------------
-``setup``: unpack every FMU file once and instantiate every component (instances of one FMU
-share its folder); cache the value references of every transfer.
+``setup``: unpack every FMU file once into the execution's work folder (checked like any
+archive from outside, :func:`cosim.ssp.safe_extract`; a folder the execution makes itself is
+removed by ``terminate``) and instantiate every component (instances of one FMU share its
+folder); cache the value references of every transfer.
 
 ``initialize``: every instance enters Initialization Mode and gets its parameters. Then the
 connected values are propagated as FMI 2.0 defines Initialization Mode (an output read there
@@ -35,14 +37,15 @@ Failures: a call that returns a status above fmi2Warning, or raises, stops the r
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 import time as _time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-
-from fmpy import extract
+from pathlib import Path
 
 from .fmu_adapter import FmuCallError, FmuInstance, Transfer
-from .ssp import FmuSpec, SystemSpec
+from .ssp import FmuSpec, SystemDescriptionError, SystemSpec, safe_extract
 
 
 class CosimError(RuntimeError):
@@ -61,6 +64,7 @@ class Slave:
     name: str
     spec: FmuSpec
     fmu: FmuInstance
+    index: int = 0          # position in the coupling order
     inputs: Transfer = field(default_factory=lambda: Transfer(()))
     outputs: Transfer = field(default_factory=lambda: Transfer(()))
     #: for each connected input: (source slave, index in its outputs)
@@ -100,6 +104,7 @@ class Execution:
     parameters : extra parameter values ``{instance: {name: value}}`` over the system's
     outputs : extra output variables to read every step ``{instance: [names]}`` (for observers)
     max_init_passes : passes of the initial propagation before it counts as not converging
+    workdir : folder to unpack the FMUs into (default: a temporary folder, removed at the end)
     """
 
     COUPLINGS = ("gauss-seidel", "jacobi")
@@ -107,7 +112,8 @@ class Execution:
     def __init__(self, system: SystemSpec, fmus: dict[str, FmuSpec], step_size: float = 1e-3,
                  coupling: str = "gauss-seidel", order: Sequence[str] | None = None,
                  parameters: dict | None = None, outputs: dict | None = None,
-                 start_time: float = 0.0, max_init_passes: int = 200):
+                 start_time: float = 0.0, max_init_passes: int = 200,
+                 workdir: str | Path | None = None):
         if coupling not in self.COUPLINGS:
             raise ValueError(f"coupling must be one of {', '.join(self.COUPLINGS)}, "
                              f"got {coupling!r}")
@@ -138,7 +144,12 @@ class Execution:
         self.observers: list[Callable[[Execution], None]] = []
         self.manipulators: list[Callable[[Execution, float], None]] = []
         self.init_passes = 0
-        self.unpacked: dict[str, str] = {}   # FMU file -> folder it was extracted to
+        self.unpacked: dict[str, Path] = {}   # FMU file -> folder it was extracted to
+        self._workdir = Path(workdir) if workdir is not None else None
+        self._own_workdir: Path | None = None
+        #: optional :class:`cosim.results.Probe`: the index of the instance being called is
+        #: written there around every FMU call (a worker's parent reads it after a crash)
+        self.probe = None
 
     @property
     def time(self) -> float:
@@ -148,17 +159,25 @@ class Execution:
     # ------------------------------------------------------------------ setup
     def setup(self) -> None:
         """Instantiate every FMU and build the transfer tables."""
-        for name in self.order:
+        if self._workdir is None:
+            self._own_workdir = Path(tempfile.mkdtemp(prefix="backhoe_fmus_"))
+        root = self._workdir or self._own_workdir
+        for index, name in enumerate(self.order):
             spec = self.fmus[name]
             key = str(spec.path)
             if key not in self.unpacked:
-                self.unpacked[key] = extract(key)
+                dest = root / f"{len(self.unpacked)}_{spec.path.stem}"
+                try:
+                    self.unpacked[key] = safe_extract(spec.path, dest, f"FMU of {name}")
+                except (SystemDescriptionError, OSError) as exc:
+                    raise CosimError(f"{name}: {exc}", name, self.time) from None
             try:
-                fmu = FmuInstance(self.unpacked[key], spec.model_identifier, spec.guid, name)
+                fmu = FmuInstance(str(self.unpacked[key]), spec.model_identifier, spec.guid,
+                                  name)
             except FmuCallError as exc:
                 raise CosimError(f"{name}: {spec.path.name} could not be instantiated ({exc})",
                                  name, self.time) from None
-            self.slaves[name] = Slave(name, spec, fmu)
+            self.slaves[name] = Slave(name, spec, fmu, index)
         read: dict[str, list[str]] = {n: [] for n in self.slaves}
         for c in self.system.connections:
             if c.start_connector not in read[c.start_element]:
@@ -261,6 +280,8 @@ class Execution:
         s.fmu.get_real(s.outputs)
 
     def _call(self, s: Slave, fn, *args):
+        if self.probe is not None:
+            self.probe.mem[0] = s.index
         t0 = _time.perf_counter()
         try:
             return fn(*args)
@@ -307,9 +328,15 @@ class Execution:
 
     # ------------------------------------------------------------------ teardown
     def terminate(self) -> None:
-        """Terminate and free every instance as far as its statuses allow; never raises."""
+        """Terminate and free every instance as far as its statuses allow, remove the work
+        folder the execution made; never raises."""
         for s in self.slaves.values():
             s.fmu.close()
+        if self.probe is not None:
+            self.probe.mem[0] = -1
+        if self._own_workdir is not None:
+            shutil.rmtree(self._own_workdir, ignore_errors=True)
+            self._own_workdir = None
 
     def fmu_call_time(self) -> float:
         """Wall time spent inside FMU calls so far (s)."""

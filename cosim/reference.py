@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -185,29 +186,37 @@ class ReferenceSimulation:
         return a
 
     # ------------------------------------------------------------------ run
-    def run(self, progress=None) -> RunResult:
+    def run(self, progress=None, recorder=None, should_stop=None) -> RunResult:
         """Simulate; returns the recorded time series (one row per 1 ms sample).
 
         ``progress(k, n)`` is called every 100 samples if given. On a failure the samples
         recorded so far are returned in the result with ``error`` set; nothing is lost.
+        ``recorder`` receives the rows (default: an in-memory :class:`RunResult`);
+        ``should_stop()`` is asked before every sample (an interrupt ends the run there).
         """
         wall0 = time.perf_counter()
         n = int(round(self.duration / SAMPLE_TIME))
         y = self.initial_state()
-        rec = RunResult.empty(self.scenario.name, self.controller, "reference", n + 1)
+        rec = recorder if recorder is not None else RunResult.empty(
+            self.scenario.name, self.controller, "reference", n + 1)
         atol = self._atol()
         self._solver = None
-        u_hist: list[list[float]] = []
+        keep = max(self._delays) + 1
+        u_hist: deque[list[float]] = deque(maxlen=keep)   # the commands the delays still need
         h_last = 1e-5
         error = None
         for k in range(n + 1):
             t = k * SAMPLE_TIME
+            if should_stop is not None and should_stop():
+                error = (f"reference {self.scenario.name}/{self.controller}: interrupted at "
+                         f"t = {t:.6g} s")
+                break
             u = self._sample(k, t, y, rec)
             if k == n:
                 break
             u_hist.append(u)
             for i, dk in enumerate(self._delays):
-                self._u_delayed[i] = u_hist[k - dk][i] if k >= dk else 0.0
+                self._u_delayed[i] = u_hist[-1 - dk][i] if k >= dk else 0.0
             try:
                 y, h_last = self._integrate(t, y, atol, h_last)
             except (SimulationError, ValueError, ArithmeticError) as exc:

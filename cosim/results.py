@@ -29,6 +29,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -165,6 +166,145 @@ class RunResult:
         return res
 
 
+#: fields of a :class:`Probe` (float64 each)
+PROBE_FIELDS = ("instance", "rows", "last_t", "sum_e2", "max_e", "max_p", "energy")
+
+
+class Probe:
+    """A few numbers of a running simulation in a memory-mapped file that another process reads.
+
+    A run in a worker process keeps them current: the index of the instance being called (the
+    master sets it around every FMU call), the rows recorded, the last time and the running
+    metrics. When the worker dies (a crash, a kill after a hang), its parent reads them to say
+    where it died and what it had computed.
+    """
+
+    def __init__(self, path: Path, create: bool = True):
+        self.path = Path(path)
+        n = len(PROBE_FIELDS)
+        if create:
+            self.mem = np.memmap(self.path, dtype=np.float64, mode="w+", shape=(n,))
+            self.mem[:] = 0.0
+            self.mem[0] = -1.0
+        else:
+            self.mem = np.memmap(self.path, dtype=np.float64, mode="r", shape=(n,))
+
+    def __getitem__(self, name: str) -> float:
+        return float(self.mem[PROBE_FIELDS.index(name)])
+
+    def values(self) -> dict[str, float]:
+        return {name: float(v) for name, v in zip(PROBE_FIELDS, self.mem, strict=True)}
+
+
+class StreamingResult:
+    """A run recorded straight to a CSV file, one row per ``put``: memory does not grow with
+    the duration, and every row is on disk (in the kernel's cache) as soon as it is put, so a
+    crash of the process loses none.
+
+    The interface of :class:`RunResult` for the engines (``put``, ``truncate``, ``finish``,
+    ``info``, ``n``). Metrics - RMS and peak tracking error, the largest pressure, the hydraulic
+    energy drawn from the supply - are accumulated as the rows come (:class:`Probe`), and every
+    ``stride``-th row is kept for the plot (:attr:`decimated`, at most about
+    :data:`PLOT_ROWS` rows).
+    """
+
+    PLOT_ROWS = 20_000
+
+    def __init__(self, path: Path, scenario: str, controller: str, engine: str,
+                 expected_rows: int, probe: Probe | None = None):
+        self.path = Path(path)
+        self.scenario, self.controller, self.engine = scenario, controller, engine
+        self.n = 0
+        self.info: dict = {}
+        self.error: str | None = None
+        self.wall_time = math.nan
+        self.probe = probe
+        cols = column_names()
+        self._fmt = ",".join(["%.10g"] * len(cols)) + "\n"
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        os.write(self._fd, (",".join(cols) + "\n").encode())
+        self.stride = max(1, math.ceil(expected_rows / self.PLOT_ROWS))
+        self._plot: list[dict] = []
+        ix = {name: i for i, name in enumerate(cols)}
+        self._ie, self._ipa, self._ipb = ix["error"], ix["p_a"], ix["p_b"]
+        self._ips, self._iq = ix["p_s"], ix["q_supply"]
+        self._acc = [0.0, 0.0, 0.0, 0.0]   # sum e^2, max |e|, max pressure, energy
+        self._last: tuple[float, float] | None = None
+
+    def put(self, k: int, **values) -> None:
+        row = _flatten(values)
+        os.write(self._fd, (self._fmt % tuple(row)).encode())
+        acc = self._acc
+        e = row[self._ie]
+        acc[0] += e * e
+        if abs(e) > acc[1]:
+            acc[1] = abs(e)
+        acc[2] = max(acc[2], row[self._ipa], row[self._ipb], row[self._ips])
+        power = row[self._ips] * row[self._iq]
+        if self._last is not None:
+            acc[3] += (row[0] - self._last[0]) * self._last[1]
+        self._last = (row[0], power)
+        self.n = max(self.n, k + 1)
+        if self.probe is not None:
+            self.probe.mem[1:] = (self.n, row[0], *acc)
+        if k % self.stride == 0:
+            self._plot.append(values)
+
+    def truncate(self, n: int) -> None:
+        """Nothing to drop: every row put is on disk."""
+
+    def finish(self, *, wall_time: float, error: str | None = None) -> None:
+        os.close(self._fd)
+        self.wall_time = float(wall_time)
+        self.error = error
+
+    @property
+    def decimated(self) -> RunResult:
+        """Every ``stride``-th row in memory (for the plot)."""
+        res = RunResult.empty(self.scenario, self.controller, self.engine, len(self._plot))
+        for j, values in enumerate(self._plot):
+            res.put(j, **values)
+        res.finish(wall_time=self.wall_time, error=self.error)
+        return res
+
+    @property
+    def sim_time(self) -> float:
+        return self._last[0] if self._last else 0.0
+
+    def metrics(self):
+        from components.metrics import TrackingMetrics
+
+        return TrackingMetrics(rms=math.sqrt(self._acc[0] / self.n), peak=self._acc[1])
+
+    def summary(self) -> dict:
+        """One row of ``summary.json`` (as :meth:`RunResult.summary`, plus the extra metrics)."""
+        s2, me, mp, en = self._acc
+        return summary_row(self.scenario, self.controller, self.engine, self.n, s2, me,
+                           self.sim_time, self.wall_time, self.error, mp, en, self.info)
+
+
+def summary_row(scenario, controller, engine, n, sum_e2, max_e, sim_time, wall_time, error,
+                max_p, energy, info=None) -> dict:
+    """A ``summary.json`` row from running metrics (also for a run recovered after a crash)."""
+    row = {"scenario": scenario, "controller": controller, "engine": engine}
+    row.update(rms_error_m=math.sqrt(sum_e2 / n) if n else None,
+               peak_error_m=max_e if n else None, sim_time_s=sim_time, wall_time_s=wall_time,
+               error=error, rows=n, max_pressure_pa=max_p if n else None,
+               hydraulic_energy_j=energy if n else None)
+    row.update(info or {})
+    return row
+
+
+def _flatten(values: dict) -> list[float]:
+    """The CSV row of one ``put`` (column order of :func:`column_names`)."""
+    x, v, u = values["x"], values["v"], values["u"]
+    row = [values["t"], values["x_ref"], values["v_ref"], values["a_ref"], *x, *v, *u,
+           x[1] - values["x_ref"]]
+    row += [values[s] for s in SCALARS[4:]]
+    row += [*values["tool"], *values["f_tool"]]
+    return [float(a) for a in row]
+
+
 def write_summary(path: Path, results: list[dict], extra: dict | None = None) -> Path:
     """Write ``summary.json``: ``{"runs": [...], **extra}``."""
     path = Path(path)
@@ -172,7 +312,9 @@ def write_summary(path: Path, results: list[dict], extra: dict | None = None) ->
     doc = {"runs": results}
     if extra:
         doc.update(extra)
-    path.write_text(json.dumps(doc, indent=2, allow_nan=False, default=_jsonable) + "\n")
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(json.dumps(doc, indent=2, allow_nan=False, default=_jsonable) + "\n")
+    tmp.replace(path)     # atomic: a reader never sees half a summary
     return path
 
 

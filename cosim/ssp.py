@@ -21,12 +21,14 @@ Annotations this project writes and reads (other tools ignore them):
 
 from __future__ import annotations
 
+import atexit
 import shutil
 import tempfile
 import zipfile
+import zlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path, PurePosixPath
-from xml.etree.ElementTree import Element, SubElement, register_namespace, tostring
+from xml.etree.ElementTree import Element, SubElement, indent, register_namespace, tostring
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -70,10 +72,21 @@ class FmuSpec:
 
 
 @dataclass(frozen=True)
+class ConnectorSpec:
+    """A connector the system file declares on a component: its kind, type and unit."""
+
+    name: str
+    kind: str
+    type: str | None = None
+    unit: str | None = None
+
+
+@dataclass(frozen=True)
 class ComponentSpec:
     name: str
     fmu_path: Path
     parameters: dict[str, float | str] = field(default_factory=dict)
+    connectors: tuple[ConnectorSpec, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -110,24 +123,84 @@ class SystemSpec:
 
 
 # ---------------------------------------------------------------------- reading
-def _safe_extract(ssp: Path, dest: Path) -> None:
-    with zipfile.ZipFile(ssp) as z:
-        for member in z.namelist():
-            p = PurePosixPath(member)
-            if p.is_absolute() or ".." in p.parts:
-                raise SystemDescriptionError(
-                    f"{ssp}: archive member {member!r} escapes the archive folder")
-        z.extractall(dest)
+#: Largest unpacked size of one archive member and of a whole archive (an SSP or an FMU):
+#: a bigger one is refused before anything is written (a zip bomb cannot fill the disk).
+MAX_MEMBER_BYTES = 256 * 2**20
+MAX_ARCHIVE_BYTES = 1024 * 2**20
+
+
+def safe_extract(archive: Path, dest: Path, what: str = "archive",
+                 max_member: int | None = None, max_total: int | None = None) -> Path:
+    """Unpack ``archive`` into ``dest`` with every check a hostile file needs.
+
+    Refused, naming ``what``, the file and the member, before anything is written: a member
+    that escapes ``dest`` (absolute path, ``..``, a symbolic link), a declared size above
+    ``max_member`` or a declared total above ``max_total``; while writing: more bytes than
+    declared (the CRC check of :mod:`zipfile` catches a lying header) or more than the limit.
+    A corrupt archive is a :class:`SystemDescriptionError` too.
+    """
+    max_member = MAX_MEMBER_BYTES if max_member is None else max_member
+    max_total = MAX_ARCHIVE_BYTES if max_total is None else max_total
+    archive, dest = Path(archive), Path(dest)
+    try:
+        with zipfile.ZipFile(archive) as z:
+            infos = z.infolist()
+            total = 0
+            for info in infos:
+                p = PurePosixPath(info.filename)
+                if p.is_absolute() or ".." in p.parts or (info.external_attr >> 16) & 0o170000 \
+                        == 0o120000:
+                    raise SystemDescriptionError(f"{what} {archive}: member {info.filename!r} "
+                                                 "escapes the archive folder")
+                if info.file_size > max_member:
+                    raise SystemDescriptionError(
+                        f"{what} {archive}: member {info.filename!r} unpacks to "
+                        f"{info.file_size} bytes, more than the limit of {max_member}")
+                total += info.file_size
+            if total > max_total:
+                raise SystemDescriptionError(f"{what} {archive}: unpacks to {total} bytes, more "
+                                             f"than the limit of {max_total}")
+            dest.mkdir(parents=True, exist_ok=True)
+            for info in infos:
+                target = dest / info.filename
+                if info.is_dir():
+                    target.mkdir(parents=True, exist_ok=True)
+                    continue
+                target.parent.mkdir(parents=True, exist_ok=True)
+                written = 0
+                with z.open(info) as src, open(target, "wb") as out:
+                    while chunk := src.read(1 << 20):
+                        written += len(chunk)
+                        if written > info.file_size:
+                            raise SystemDescriptionError(
+                                f"{what} {archive}: member {info.filename!r} holds more than "
+                                f"its declared {info.file_size} bytes")
+                        out.write(chunk)
+    except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
+        raise SystemDescriptionError(f"{what} {archive} is not a valid zip archive: {exc}") \
+            from None
+    return dest
 
 
 def _validate(root, source: Path) -> None:
-    """Schema validation with the SSP 1.0 schemas that fmpy ships."""
-    from fmpy.ssp.ssd import validate_tree
+    """Schema validation with the SSP 1.0 schemas that fmpy ships; each error names the
+    component it is in."""
+    import fmpy.ssp.ssd
+    from lxml import etree
 
-    try:
-        validate_tree(root, "SystemStructureDescription.xsd")
-    except Exception as exc:  # fmpy raises a bare Exception with the schema's messages
-        raise SystemDescriptionError(f"{source}: {exc}") from None
+    xsd = Path(fmpy.ssp.ssd.__file__).parent / "schema" / "SystemStructureDescription.xsd"
+    schema = etree.XMLSchema(file=str(xsd))
+    if schema.validate(root):
+        return
+    starts = sorted((e.sourceline or 0, e.get("name"))
+                    for e in root.iterfind(".//ssd:Component", NS))
+    problems = []
+    for entry in schema.error_log:
+        inside = [name for line, name in starts if line <= entry.line]
+        where = f"component {inside[-1]}: " if inside else ""
+        problems.append(f"{where}{entry.message} (line {entry.line})")
+    raise SystemDescriptionError(f"{source.name} does not follow the SSP 1.0 schema:\n  "
+                                 + "\n  ".join(problems))
 
 
 def _float(text: str | None, what: str) -> float:
@@ -178,7 +251,14 @@ def _parse_ssd(ssd_file: Path, root_dir: Path) -> SystemSpec:
                 else:
                     raise SystemDescriptionError(f"{what}: values of type {kind} are not "
                                                  "supported")
-        components[name] = ComponentSpec(name, root_dir / src, params)
+        connectors = []
+        for c in e.findall("ssd:Connectors/ssd:Connector", NS):
+            typ = next(iter(c), None)
+            connectors.append(ConnectorSpec(
+                c.get("name"), c.get("kind"),
+                None if typ is None else etree.QName(typ).localname,
+                None if typ is None else typ.get("unit")))
+        components[name] = ComponentSpec(name, root_dir / src, params, tuple(connectors))
     conns = [ConnectionSpec(c.get("startElement"), c.get("startConnector"), c.get("endElement"),
                             c.get("endConnector"))
              for c in system.findall("ssd:Connections/ssd:Connection", NS)]
@@ -203,8 +283,9 @@ def read_system(path: str | Path, workdir: str | Path | None = None,
                 variant: str | None = None) -> SystemSpec:
     """Read an ``.ssp`` archive, an unpacked system folder or an ``.ssd`` file.
 
-    An archive is unpacked into ``workdir`` (default: a new temporary folder). ``variant``
-    names another ``.ssd`` of the archive or folder than ``SystemStructure.ssd``.
+    An archive is unpacked into ``workdir`` (default: a new temporary folder, removed when the
+    interpreter exits). ``variant`` names another ``.ssd`` of the archive or folder than
+    ``SystemStructure.ssd``.
     """
     path = Path(path)
     if not path.exists():
@@ -217,11 +298,12 @@ def read_system(path: str | Path, workdir: str | Path | None = None,
             raise SystemDescriptionError(f"{path}: a variant applies to an .ssp or a folder")
         return _parse_ssd(path, path.parent)
     else:
-        root = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="backhoe_ssp_"))
-        try:
-            _safe_extract(path, root)
-        except zipfile.BadZipFile as exc:
-            raise SystemDescriptionError(f"{path} is not an SSP (zip) archive: {exc}") from None
+        if workdir is None:
+            root = Path(tempfile.mkdtemp(prefix="backhoe_ssp_"))
+            atexit.register(shutil.rmtree, root, True)
+        else:
+            root = Path(workdir)
+        safe_extract(path, root, "system file")
     ssd_file = root / ssd_name
     if not ssd_file.exists():
         known = sorted(p.stem for p in root.glob("*.ssd"))
@@ -274,6 +356,21 @@ def check_system(system: SystemSpec) -> dict[str, FmuSpec]:
             elif (v.type == "String") != isinstance(value, str):
                 problems.append(f"component {name}: parameter {p} is {v.type}, "
                                 f"got {type(value).__name__} {value!r}")
+    for name, comp in system.components.items():
+        variables = fmus[name].variables
+        for c in comp.connectors:
+            v = variables.get(c.name)
+            where = f"component {name}: connector {c.name}"
+            if v is None:
+                problems.append(f"{where} is not a variable of {fmus[name].path.name}")
+                continue
+            if c.kind != v.causality and not (c.kind == "parameter"
+                                              and v.causality == "calculatedParameter"):
+                problems.append(f"{where} is declared {c.kind!r}, the FMU says {v.causality!r}")
+            if c.type is not None and c.type != v.type:
+                problems.append(f"{where} is declared {c.type}, the FMU says {v.type}")
+            if c.unit is not None and c.unit != (v.unit or None):
+                problems.append(f"{where} has unit {c.unit!r}, the FMU says {v.unit!r}")
     for o in system.order:
         if o not in system.components:
             problems.append(f"coupling order names unknown component {o!r}")
@@ -330,7 +427,12 @@ def replace_fmu(system: SystemSpec, component: str, fmu_path: str | Path) -> Sys
     dest.parent.mkdir(parents=True, exist_ok=True)
     shutil.copy2(fmu_path, dest)
     comps = dict(system.components)
-    comps[component] = replace(comps[component], fmu_path=dest)
+    used = {c.start_connector for c in system.connections if c.start_element == component} | {
+        c.end_connector for c in system.connections if c.end_element == component}
+    # the system file describes the connectors of the FMU it names; of those, the replacement
+    # must offer the ones the system uses
+    comps[component] = replace(comps[component], fmu_path=dest, connectors=tuple(
+        c for c in comps[component].connectors if c.name in used))
     new = replace(system, components=comps)
     try:
         check_system(new)
@@ -428,6 +530,7 @@ def write_ssd(name: str, instances: list[InstanceSpec], connections: list[Connec
         ann = SubElement(anns, _q("ssc", "Annotation"), {"type": OSP_ANNOTATION})
         alg = SubElement(ann, _q("osp", "Algorithm"))
         SubElement(alg, _q("osp", "FixedStepAlgorithm"), {"baseStepSize": repr(step_size)})
+    indent(root)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root, encoding="utf-8")
 
 

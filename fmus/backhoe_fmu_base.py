@@ -334,6 +334,17 @@ class BackhoeSlave(Fmi2Slave):
                                           f"{hi:.6g}] by more than {tol:.3g}")
                 self._clamp(name, value, min(max(value, lo), hi), excess)
 
+    def usable(self, *names: str) -> bool:
+        """Whether the inputs ``names`` hold values a step would accept (finite, inside their
+        range up to the clamp tolerance): what a direct-feedthrough output may be computed
+        from when it is read."""
+        for name in names:
+            value = getattr(self, name)
+            lo, hi, tol = self._ranges[name]
+            if not (math.isfinite(value) and lo - tol <= value <= hi + tol):
+                return False
+        return True
+
     def _clamp(self, name: str, value: float, clamped: float, excess: float) -> None:
         record = self._clamped.get(name)
         if record is None:

@@ -6,28 +6,33 @@ cylinder forces that would hold the arm at rest at its present posture under the
 force (:func:`components.mechanics.holding_forces`). The drives read ``f_hold_*`` in
 initialisation to start at the pressures that hold the static load, so the system starts
 without a jolt. ``f_hold_*`` depend directly on the tool force and are computed when read;
-with a non-finite tool force they keep their last values (the next step reports the input).
+with a tool force a step would refuse (non-finite, beyond :data:`MAX_FORCE`) they keep their
+last values (the next step reports the input).
 
 Strokes: the end stops are compliant (``EndStopParams``), so a stroke may pass a stop by a few
 millimetres under large forces; the declared range of ``x_*`` is the valid range of the model,
 the stops widened by ``EndStopParams.margin``.
 
-Step: ``ceil(H / max_substep)`` ROS2 sub-steps (default one per 1 ms), forces held.
+Force inputs beyond :data:`MAX_FORCE` fail the step (a plausibility bound, declared as
+``min``/``max``).
+
+Step: ``ceil(H / max_substep)`` ROS2 sub-steps (default one per 1 ms), forces held: any
+``H > 0``, at a cost proportional to ``H``.
 """
 
 from __future__ import annotations
 
-import math
-
 from pythonfmu import Fmi2Causality as C
 
-from components.errors import InputRangeError
 from components.mechanics import Arm
 from components.parameters.mechanics import ArmParams, IntegrationParams
 
 from .backhoe_fmu_base import BackhoeSlave
 
 _VALID = ArmParams().valid_range
+#: plausibility bound of the force inputs (N): 30 times the largest hydraulic force of the rig
+#: (boom piston at 250 bar, 3.2e5 N); a larger force is an error upstream (units, a blow-up)
+MAX_FORCE = 1e7
 _STATE_OUT = ("x_boom", "x_dipper", "x_extender", "x_bucket",
               "v_boom", "v_dipper", "v_extender", "v_bucket",
               "theta1", "theta2", "d3", "theta4", "tool_x", "tool_y", "tool_vx", "tool_vy")
@@ -69,11 +74,11 @@ class BackhoeMechanics(BackhoeSlave):
         for name, what in (("f_boom", "boom"), ("f_dipper", "dipper"),
                            ("f_extender", "extender"), ("f_bucket", "bucket")):
             self.add_real(name, C.input, "N", f"{what} cylinder force on the mechanism, "
-                          "positive extending", nominal=1e5)
+                          "positive extending", limits=(-MAX_FORCE, MAX_FORCE), nominal=1e5)
         self.add_real("f_tool_x", C.input, "N", "external force on the tool point, x (base frame)",
-                      nominal=1e3)
+                      limits=(-MAX_FORCE, MAX_FORCE), nominal=1e3)
         self.add_real("f_tool_y", C.input, "N", "external force on the tool point, y (base frame)",
-                      nominal=1e3)
+                      limits=(-MAX_FORCE, MAX_FORCE), nominal=1e3)
         self.add_real("x_boom", C.output, "m", "boom stroke from fully retracted", limits=b)
         self.add_real("x_dipper", C.output, "m", "dipper stroke from fully retracted", limits=d)
         self.add_real("x_extender", C.output, "m", "extender stroke from fully retracted",
@@ -109,8 +114,6 @@ class BackhoeMechanics(BackhoeSlave):
         f = (float(self.f_boom), float(self.f_dipper), float(self.f_extender),
              float(self.f_bucket))
         ft = (float(self.f_tool_x), float(self.f_tool_y))
-        if not h <= 1.0:
-            raise InputRangeError(f"step size {h} s is longer than the 1 s the arm accepts")
         self.model.step_unchecked(f, ft, h)
         self._publish()
 
@@ -121,9 +124,9 @@ class BackhoeMechanics(BackhoeSlave):
          self.tool_x, self.tool_y, self.tool_vx, self.tool_vy) = self.model.outputs()
 
     def _publish_hold(self) -> None:
-        ft = (float(self.f_tool_x), float(self.f_tool_y))
-        if not (math.isfinite(ft[0]) and math.isfinite(ft[1])):
+        if not self.usable(*_TOOL_F):
             return  # keep the last values; doStep rejects the input
+        ft = (float(self.f_tool_x), float(self.f_tool_y))
         (self.f_hold_boom, self.f_hold_dipper, self.f_hold_extender,
          self.f_hold_bucket) = self.model.holding_forces(ft)
 

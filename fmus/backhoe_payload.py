@@ -52,10 +52,9 @@ class Payload(BackhoeSlave):
     def _force(self) -> tuple[float, float]:
         if self.model is None:
             return (0.0, 0.0)
-        try:
-            return self.model.force(self.tool_x, self.tool_y, self.tool_vx, self.tool_vy)
-        except ValueError:
-            return (self.f_x, self.f_y)  # non-finite inputs: doStep reports them
+        if not self.usable("tool_x", "tool_y", "tool_vx", "tool_vy"):
+            return (self.f_x, self.f_y)  # inputs a step would refuse: doStep reports them
+        return self.model.force(self.tool_x, self.tool_y, self.tool_vx, self.tool_vy)
 
     def on_read(self, vrs) -> None:
         # the force depends directly on the tool inputs: computed when it is read

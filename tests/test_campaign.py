@@ -37,10 +37,10 @@ def test_all_nine_runs_finish_without_nan(campaign):
     rows, out = campaign
     assert len(rows) == 9
     for (s, c), r in rows.items():
-        assert r["error"] is None, (s, c, r["error"])
-        assert r["nan"] is False
+        assert r["status"] == "complete" and r["error"] is None, (s, c, r["error"])
         assert r["sim_time_s"] == pytest.approx(SCENARIOS[s].duration)
         assert (out / f"{s}_{c}.csv").exists() and (out / f"{s}_{c}.png").exists()
+        assert not RunResult.read_csv(out / f"{s}_{c}.csv").has_nan()
     assert (out / "summary.json").exists()
 
 

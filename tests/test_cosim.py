@@ -45,7 +45,7 @@ def test_missing_system_file(tmp_path):
 def test_not_an_archive(tmp_path):
     bad = tmp_path / "bad.ssp"
     bad.write_text("hello")
-    with pytest.raises(SystemDescriptionError, match="not an SSP"):
+    with pytest.raises(SystemDescriptionError, match="system file .*bad.ssp is not a valid zip"):
         read_system(bad)
 
 

@@ -14,6 +14,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.ssp.ssd import read_ssd
 from fmpy.validation import validate_fmu
 from fmu_util import Fmu
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from components.controllers import make_controller
 from components.drive import ValveCylinder as Drive
@@ -339,3 +341,76 @@ def test_the_fmu_states_what_it_needs(built):
     assert "PythonRuntime" in md and "numpy&gt;=1.23" in md and 'requiresPython="&gt;=3.10"' in md
     doc = z.read("documentation/index.html").decode()
     assert "BACKHOE_FMU_PYTHON" in doc and "libpython" in doc
+
+
+# ---------------------------------------------------------------- state hygiene
+def _inputs(built, fmu_type):
+    md = read_model_description(str(built[fmu_type]))
+    return [v.name for v in md.modelVariables if v.causality == "input"]
+
+
+HYGIENE = [(t, name) for t in FMU_TYPES for name in
+           {"HydraulicPowerUnit": ["q_boom", "q_dipper", "q_extender", "q_bucket"],
+            "ValveCylinder": ["u", "p_s", "x", "v", "f_hold"],
+            "BackhoeMechanics": ["f_boom", "f_dipper", "f_extender", "f_bucket", "f_tool_x",
+                                 "f_tool_y"],
+            "Payload": ["tool_x", "tool_y", "tool_vx", "tool_vy"],
+            "Trajectory": [],
+            "Controller": ["x_ref", "v_ref", "x_boom", "x_dipper", "x_extender", "x_bucket",
+                           "p_a", "p_b", "p_s"]}[t]]
+
+
+def test_the_hygiene_list_names_every_input(built):
+    for t in FMU_TYPES:
+        assert sorted(n for f, n in HYGIENE if f == t) == sorted(_inputs(built, t)), t
+
+
+@pytest.mark.parametrize("fmu_type, name", HYGIENE, ids=[f"{t}-{n}" for t, n in HYGIENE])
+@settings(max_examples=6, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(bad=st.sampled_from([float("nan"), float("inf"), -float("inf"), 1e300, -1e300]),
+       when=st.integers(0, 20))
+def test_a_rejected_input_leaves_the_fmu_able_to_step(built, fmu_type, name, bad, when):
+    """Bad value -> the step is rejected (state and outputs kept, none non-finite) -> good value
+    -> the FMU steps on, as if the bad value had never been set."""
+    f = fmu(built, fmu_type, f"{fmu_type}_hygiene", **INIT[fmu_type])
+    ref = fmu(built, fmu_type, f"{fmu_type}_reference", **INIT[fmu_type])
+    outs = [v.name for v in f.md.modelVariables if v.causality == "output"]
+    good = f.get(name)
+    for k in range(when):
+        f.step(k * H, H)
+        ref.step(k * H, H)
+    before = f.get(*outs)
+    f.set(**{name: bad})
+    during = f.get(*outs)              # feedthrough outputs read with the bad input set
+    assert all(math.isfinite(v) for v in during)
+    rejected = True
+    try:
+        f.step(when * H, H)
+    except FMICallException as exc:
+        assert exc.status == 2          # fmi2Discard: not this instance's end
+    else:
+        rejected = False                # 1e300 may be a legal (huge) force for some inputs
+    if rejected:
+        assert f.get(*outs) == before and any(name in m for _, m in f.messages)
+        f.set(**{name: good})
+        f.step(when * H, H)            # the same step again, now with the good value
+        ref.step(when * H, H)
+        for k in range(when + 1, when + 5):
+            f.step(k * H, H)
+            ref.step(k * H, H)
+        assert f.get(*outs) == ref.get(*outs)
+    assert all(math.isfinite(v) for v in f.get(*outs)) or not rejected
+    f.close()
+    ref.close()
+
+
+@pytest.mark.parametrize("fmu_type", list(FMU_TYPES))
+def test_every_fmu_accepts_long_steps(built, fmu_type):
+    """doStep accepts any H > 0 (internal sub-steps; cost proportional to H): 10 s at once."""
+    f = fmu(built, fmu_type, f"{fmu_type}_long", **INIT[fmu_type])
+    f.step(0.0, 10.0)
+    outs = [v.name for v in f.md.modelVariables if v.causality == "output"]
+    values = f.get(*outs)
+    assert all(math.isfinite(v) for v in (values if isinstance(values, list) else [values]))
+    f.close()

@@ -7,8 +7,6 @@ import pytest
 
 from components.errors import InputRangeError
 from components.metrics import (
-    CONTROLLERS,
-    SCENARIOS,
     THESIS_FIGURES_8,
     THESIS_TABLE_8_1,
     TrackingMetrics,
@@ -17,6 +15,8 @@ from components.metrics import (
     thesis_result,
     tracking_metrics,
 )
+from components.parameters.names import LAW_NAMES as CONTROLLERS
+from components.parameters.names import SCENARIO_NAMES as SCENARIOS
 
 
 def test_constant_offset():

@@ -1,7 +1,8 @@
 """Compile the hand-written C FMUs of the tests against fmpy's FMI 2 headers.
 
 - ``ChainPayloadC.fmu`` (``chain_payload.c``): the chain load with the Payload interface, for
-  the swap tests;
+  the swap tests, and its faulty variants (crash, hang, error for one kind of load from a
+  given time) for the reliability tests;
 - ``LinearElement.fmu`` (``linear_element.c``): a first-order element of known behaviour for
   the master tests, with start values of its parameters chosen per build (so a crashing,
   hanging or failing variant is just another build).
@@ -25,13 +26,19 @@ def _compile(source: Path, so: Path) -> Path:
     return so
 
 
-def build(out_dir: Path) -> Path:
-    """ChainPayloadC.fmu in ``out_dir``."""
-    so = _compile(HERE / "chain_payload.c", Path(out_dir) / "ChainPayloadC.so")
-    fmu = Path(out_dir) / "ChainPayloadC.fmu"
+def build(out_dir: Path, fault: str | None = None, name: str = "ChainPayloadC") -> Path:
+    """``<name>.fmu`` (ChainPayloadC) in ``out_dir``; ``fault`` ("KIND ACTION TIME", e.g.
+    "pallet crash 0.3") makes the faulty variant of chain_payload.c."""
+    out_dir = Path(out_dir)
+    so = out_dir / "ChainPayloadC.so"
+    if not so.exists():
+        _compile(HERE / "chain_payload.c", so)
+    fmu = out_dir / f"{name}.fmu"
     with zipfile.ZipFile(fmu, "w") as z:
         z.write(HERE / "modelDescription.xml", "modelDescription.xml")
         z.write(so, "binaries/linux64/ChainPayloadC.so")
+        if fault is not None:
+            z.writestr("resources/fault.txt", fault + "\n")
     return fmu
 
 

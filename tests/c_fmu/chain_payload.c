@@ -2,11 +2,17 @@
  * load of section 5.1.2 - a heavy chain hanging from the tool point, its lifted length
  * l = clip(tool_y - ground_y, 0, length), force (0, -density g l). Same interface as the
  * project's Payload FMU (parameter "kind", inputs tool_*, outputs f_x, f_y), so the master can
- * swap it in. Built by the tests against fmpy's FMI 2 headers. */
+ * swap it in. Built by the tests against fmpy's FMI 2 headers.
+ *
+ * Fault injection for the reliability tests: a build with resources/fault.txt ("KIND ACTION
+ * TIME", ACTION crash, hang or error) accepts every kind (no force but for the chain) and, for
+ * instances of that kind, from TIME on segfaults, never returns, or fails the step. */
 #include <stdlib.h>
 #include <string.h>
 #include <math.h>
 #include <stdio.h>
+#include <signal.h>
+#include <unistd.h>
 #include "fmi2Functions.h"
 
 enum { VR_KIND = 0, VR_TX = 1, VR_TY = 2, VR_TVX = 3, VR_TVY = 4, VR_FX = 5, VR_FY = 6,
@@ -16,6 +22,8 @@ typedef struct {
     double r[NVR];
     char kind[32];
     int initialised;
+    char fault_kind[32], fault_action[16];
+    double fault_time;      /* < 0: no fault configured */
     const fmi2CallbackFunctions *cb;
     char name[64];
 } Chain;
@@ -26,6 +34,7 @@ static void logmsg(Chain *c, fmi2Status s, const char *msg) {
 }
 
 static double chain_fy(const Chain *c, double tool_y) {
+    if (strcmp(c->kind, "chain") != 0) return 0.0;
     double l = tool_y - c->r[VR_GROUND];
     if (l < 0.0) l = 0.0;
     if (l > c->r[VR_LENGTH]) l = c->r[VR_LENGTH];
@@ -46,13 +55,26 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const 
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
                               fmi2String res, const fmi2CallbackFunctions *cb,
                               fmi2Boolean visible, fmi2Boolean logging) {
-    (void)guid; (void)res; (void)visible; (void)logging;
+    (void)guid; (void)visible; (void)logging;
     if (type != fmi2CoSimulation) return NULL;
     Chain *c = (Chain *)calloc(1, sizeof(Chain));
     if (!c) return NULL;
     c->cb = cb;
     strncpy(c->name, name ? name : "chain", sizeof(c->name) - 1);
     strcpy(c->kind, "chain");
+    c->fault_time = -1.0;
+    if (res != NULL) {
+        const char *path = strncmp(res, "file://", 7) == 0 ? res + 7
+                           : strncmp(res, "file:", 5) == 0 ? res + 5 : res;
+        char file[4096];
+        snprintf(file, sizeof file, "%s/fault.txt", path);
+        FILE *f = fopen(file, "r");
+        if (f != NULL) {
+            if (fscanf(f, "%31s %15s %lf", c->fault_kind, c->fault_action, &c->fault_time) != 3)
+                c->fault_time = -1.0;
+            fclose(f);
+        }
+    }
     c->r[VR_DENSITY] = 30.0;
     c->r[VR_LENGTH] = 3.5;
     c->r[VR_GROUND] = -1.0;
@@ -69,7 +91,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean a, fmi2Real b, fmi2R
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) { (void)c; return fmi2OK; }
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Chain *ch = (Chain *)c;
-    if (strcmp(ch->kind, "chain") != 0) {
+    if (strcmp(ch->kind, "chain") != 0 && ch->fault_time < 0.0) {
         char msg[128];
         snprintf(msg, sizeof msg, "parameter kind = '%s': this FMU models the chain only",
                  ch->kind);
@@ -139,9 +161,16 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer o[], const fmi2Real v[]) { (void)c; (void)vr; (void)n; (void)o; (void)v; return fmi2Error; }
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer o[], fmi2Real v[]) { (void)c; (void)vr; (void)n; (void)o; (void)v; return fmi2Error; }
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean d) {
-    (void)t; (void)d;
+    (void)d;
     Chain *ch = (Chain *)c;
     if (!(h > 0.0)) { logmsg(ch, fmi2Error, "step size must be > 0"); return fmi2Error; }
+    if (ch->fault_time >= 0.0 && t >= ch->fault_time - 1e-12
+            && strcmp(ch->kind, ch->fault_kind) == 0) {
+        if (strcmp(ch->fault_action, "crash") == 0) raise(SIGSEGV);
+        if (strcmp(ch->fault_action, "hang") == 0) for (;;) pause();
+        logmsg(ch, fmi2Error, "failing on purpose");
+        return fmi2Error;
+    }
     /* mean force over the step: trapezoid of the start and the end (tool moving on at its
      * input velocity), the impulse the mechanism receives divided by the step */
     ch->r[VR_FMX] = 0.0;

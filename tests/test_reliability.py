@@ -1,0 +1,325 @@
+"""Campaigns under crashes, hangs, interrupts and hostile files: nothing computed is lost.
+
+The faults are real: a C FMU with the Payload interface that segfaults or never returns for
+the pallet load from t = 0.3 s on (``tests/c_fmu/chain_payload.c`` with a fault file), SIGINT
+and SIGTERM sent to a real ``python -m cosim campaign`` process, archives with lying headers.
+After each: exactly the runs that failed are marked so, their rows are on disk, no process
+started by the campaign is left and its temporary folder holds nothing.
+"""
+
+import json
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from c_fmu import build_c_fmu
+
+from cosim.campaign import Campaign, CampaignError
+from cosim.results import RunResult
+from cosim.ssp import SystemDescriptionError, check_system, read_system, safe_extract
+
+pytestmark = pytest.mark.fmu
+THREE = ["abrupt", "acceleration", "progressive"]
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory):
+    out = tmp_path_factory.mktemp("faulty")
+    return {action: build_c_fmu.build(out, f"pallet {action} 0.3", f"Pallet{action.title()}")
+            for action in ("crash", "hang", "error")}
+
+
+@pytest.fixture
+def tmpdir_env(tmp_path, monkeypatch):
+    """A private TMPDIR, to check that the campaign leaves nothing in it."""
+    d = tmp_path / "tmp"
+    d.mkdir()
+    monkeypatch.setenv("TMPDIR", str(d))
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(d))
+    return d
+
+
+def summary(out: Path) -> dict[str, dict]:
+    doc = json.loads((out / "summary.json").read_text())
+    return {r["scenario"]: r for r in doc["runs"]}
+
+
+def campaign(built, out, faulty_fmu=None, **kw) -> tuple[list[dict], Campaign]:
+    options = {"ssp": str(built["ssp"])}
+    if faulty_fmu is not None:
+        options["replace"] = {"load": str(faulty_fmu)}
+    c = Campaign("cosim", kw.pop("scenarios", THREE), kw.pop("controllers", ["p"]), out,
+                 progress=False, options=options, duration=kw.pop("duration", 1.0), **kw)
+    return c.run(), c
+
+
+# ---------------------------------------------------------------- crash, hang, FMU error
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_crashing_fmu_fails_only_its_own_run(built, faulty, tmp_path, tmpdir_env, jobs):
+    out = tmp_path / "out"
+    rows, _ = campaign(built, out, faulty["crash"], jobs=jobs)
+    by = {r["scenario"]: r for r in rows}
+    assert by["acceleration"]["status"] == by["progressive"]["status"] == "complete"
+    crashed = by["abrupt"]
+    assert crashed["status"] == "crashed" and crashed["instance"] == "load"
+    assert "SIGSEGV" in crashed["error"] and "t = 0.299 s" in crashed["error"]
+    part = RunResult.read_csv(out / "abrupt_p.partial.csv")
+    assert part.n == crashed["rows"] == 300 and part.t[-1] == pytest.approx(0.299)
+    # the CSV holds 10 digits of 0.5 m strokes: their difference has about 6 left
+    assert crashed["rms_error_m"] == pytest.approx(part.metrics().rms, rel=1e-5)
+    assert not (out / "abrupt_p.png").exists() and not (out / "abrupt_p.csv").exists()
+    assert (out / "abrupt_p.worker.log").read_text().count("Segmentation fault")
+    for s in ("acceleration", "progressive"):
+        assert RunResult.read_csv(out / f"{s}_p.csv").n == 1001 and (out / f"{s}_p.png").exists()
+    assert summary(out)["abrupt"]["status"] == "crashed"
+    assert list(tmpdir_env.iterdir()) == []
+
+
+def test_a_hanging_fmu_is_stopped_at_its_time_limit(built, faulty, tmp_path, tmpdir_env):
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    rows, _ = campaign(built, out, faulty["hang"], scenarios=["abrupt", "acceleration"],
+                       timeout=8.0, jobs=2)
+    assert time.monotonic() - t0 < 8.0 + 2 * 2.0 + 10.0     # limit, grace, start-up
+    by = {r["scenario"]: r for r in rows}
+    assert by["acceleration"]["status"] == "complete"
+    assert by["abrupt"]["status"] == "timeout" and by["abrupt"]["instance"] == "load"
+    assert "SIGKILL" in by["abrupt"]["error"]                # stuck inside the FMU
+    assert RunResult.read_csv(out / "abrupt_p.partial.csv").n == 300
+    assert list(tmpdir_env.iterdir()) == []
+
+
+def test_an_fmu_error_is_a_failed_run_with_the_fmus_message(built, faulty, tmp_path):
+    rows, _ = campaign(built, tmp_path / "out", faulty["error"], scenarios=["abrupt"])
+    r = rows[0]
+    assert r["status"] == "failed" and "load failed at t = 0.3 s" in r["error"]
+    assert "failing on purpose" in r["error"] and r["rows"] == 300
+
+
+def test_a_single_run_that_crashes_keeps_its_rows(built, faulty, tmp_path, tmpdir_env):
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "cosim", "run", "--scenario", "abrupt",
+                        "--controller", "p", "--duration", "1", "--ssp", str(built["ssp"]),
+                        "--replace", f"load={faulty['crash']}", "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1, p.stderr
+    assert "CRASHED abrupt/p" in p.stderr and "SIGSEGV" in p.stderr
+    assert RunResult.read_csv(out / "abrupt_p.partial.csv").n == 300
+    assert summary(out)["abrupt"]["status"] == "crashed"
+    assert list(tmpdir_env.iterdir()) == []
+
+
+def test_a_failed_run_never_replaces_complete_results(built, faulty, tmp_path):
+    out = tmp_path / "out"
+    campaign(built, out, scenarios=["abrupt"])
+    csv, png = (out / "abrupt_p.csv").read_bytes(), (out / "abrupt_p.png").read_bytes()
+    campaign(built, out, faulty["crash"], scenarios=["abrupt"])
+    entry = summary(out)["abrupt"]
+    assert entry["status"] == "crashed" and entry["previous"]["status"] == "complete"
+    assert entry["previous"]["csv"] == "abrupt_p.csv"
+    assert (out / "abrupt_p.csv").read_bytes() == csv and (out / "abrupt_p.png").read_bytes() == png
+
+
+def test_resume_runs_only_what_is_not_complete(built, tmp_path):
+    out = tmp_path / "out"
+    campaign(built, out, scenarios=["abrupt"], duration=0.5)
+    mtime = (out / "abrupt_p.csv").stat().st_mtime_ns
+    rows, c = campaign(built, out, scenarios=["abrupt", "acceleration"], duration=0.5,
+                       resume=True)
+    assert [r["scenario"] for r in c.skipped] == ["abrupt"]
+    assert (out / "abrupt_p.csv").stat().st_mtime_ns == mtime          # not run again
+    assert {r["scenario"]: r["status"] for r in rows} == {"acceleration": "complete",
+                                                          "abrupt": "complete"}
+    _, c = campaign(built, out, scenarios=["abrupt"], duration=0.6, resume=True)
+    assert c.skipped == []                      # another duration: not the same run
+
+
+# ---------------------------------------------------------------- interrupts
+@pytest.mark.slow
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupt_stops_a_campaign_within_seconds(built, tmp_path, sig, code):
+    out, tmp = tmp_path / "out", tmp_path / "tmp"
+    tmp.mkdir()
+    env = dict(os.environ, TMPDIR=str(tmp))
+    p = subprocess.Popen([sys.executable, "-m", "cosim", "campaign", "--out", str(out),
+                          "--ssp", str(built["ssp"]), "--no-progress", "--jobs", "2"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    deadline = time.monotonic() + 60
+    workers: set[int] = set()
+    while time.monotonic() < deadline and len(workers) < 2:   # two runs in flight
+        workers |= _children(p.pid)
+        time.sleep(0.1)
+    time.sleep(2.0)
+    workers |= _children(p.pid)
+    t0 = time.monotonic()
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=30)
+    stopped = time.monotonic() - t0
+    assert p.returncode == code, err
+    assert stopped < 3.0, stopped
+    entries = summary(out)
+    assert entries and all(r["status"] == "interrupted" for r in entries.values())
+    for s, r in entries.items():
+        assert r["csv"].endswith(".partial.csv") and "interrupted at t" in r["error"]
+        assert not (out / f"{s}_{r['controller']}.png").exists()
+    assert not list(out.glob("*.part")) and list(tmp.iterdir()) == []
+    assert workers and not any(_alive(w) for w in workers)
+
+
+def _children(pid: int) -> set[int]:
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True,
+                         text=True).stdout
+    return {int(x) for x in out.split()}
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+
+
+# ---------------------------------------------------------------- validated before running
+@pytest.mark.parametrize("args, expect", [
+    (["--duration", "inf"], "--duration: duration must be finite"),
+    (["--duration", "nan"], "--duration: duration must be finite"),
+    (["--duration", "0.0001"], "at least one step"),
+    (["--duration", "-1"], "at least one step"),
+    (["--timeout", "0"], "--timeout must be a positive number"),
+    (["--jobs", "0"], "--jobs must be a whole number >= 1"),
+    (["--replace", "lod=x.fmu"], "no component 'lod'"),
+])
+def test_bad_options_are_refused_before_anything_runs(built, tmp_path, args, expect):
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "cosim", "campaign", "--ssp", str(built["ssp"]),
+                        "--out", str(out), *args], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and expect in p.stderr, p.stderr
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_an_unusable_output_folder_is_refused_before_simulating(built, tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for out, expect in ((a_file, "exists and is not a folder"),
+                        (a_file / "sub", "not a writable folder"),
+                        (Path("/proc/backhoe-results"), "not a writable folder")):
+        with pytest.raises(CampaignError, match=expect):
+            Campaign("cosim", ["abrupt"], ["p"], out, options={"ssp": str(built["ssp"])})
+
+
+# ---------------------------------------------------------------- hostile files
+def _zip(path: Path, members: dict[str, bytes]) -> Path:
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+    return path
+
+
+def _declare_size(path: Path, member: str, size: int) -> None:
+    """Rewrite the uncompressed size of ``member`` in the local and central headers."""
+    data = bytearray(path.read_bytes())
+    name = member.encode()
+    i = data.find(b"PK\x03\x04")
+    while i >= 0:
+        if data[i + 30:i + 30 + len(name)] == name:
+            data[i + 22:i + 26] = struct.pack("<I", size)
+        i = data.find(b"PK\x03\x04", i + 4)
+    i = data.find(b"PK\x01\x02")
+    while i >= 0:
+        if data[i + 46:i + 46 + len(name)] == name:
+            data[i + 24:i + 28] = struct.pack("<I", size)
+        i = data.find(b"PK\x01\x02", i + 4)
+    path.write_bytes(bytes(data))
+
+
+def test_a_zip_bomb_is_refused_before_anything_is_written(tmp_path):
+    bomb = _zip(tmp_path / "bomb.ssp", {"SystemStructure.ssd": b"<x/>",
+                                        "resources/huge.bin": b"\0" * (8 << 20)})
+    with pytest.raises(SystemDescriptionError, match="huge.bin.*unpacks to 8388608 bytes"):
+        safe_extract(bomb, tmp_path / "a", max_member=4 << 20)
+    with pytest.raises(SystemDescriptionError, match="unpacks to .* bytes, more than the limit"):
+        safe_extract(bomb, tmp_path / "b", max_member=16 << 20, max_total=4 << 20)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    # a header that claims 3 GB (more than the default limits) is refused as declared
+    small = _zip(tmp_path / "liar.ssp", {"SystemStructure.ssd": b"<x/>", "big": b"abc"})
+    _declare_size(small, "big", 3 << 30)
+    with pytest.raises(SystemDescriptionError, match="big.*unpacks to 3221225472 bytes"):
+        read_system(small, tmp_path / "c")
+    # a header that claims less than the member holds: caught while writing
+    under = _zip(tmp_path / "under.ssp", {"SystemStructure.ssd": b"<x/>",
+                                          "data": b"x" * 100_000})
+    _declare_size(under, "data", 1000)
+    with pytest.raises(SystemDescriptionError, match="data|not a valid zip archive"):
+        safe_extract(under, tmp_path / "d")
+
+
+def test_a_corrupt_fmu_is_named_by_its_instance(built, tmp_path):
+    bad = tmp_path / "Payload.fmu"
+    data = bytearray(built["Payload"].read_bytes())
+    i = data.find(b"components/loads.py")     # damage the compressed body of one member
+    data[i + 200:i + 260] = b"\xff" * 60
+    bad.write_bytes(bytes(data))
+    rows, _ = campaign(built, tmp_path / "out", bad, scenarios=["abrupt"])
+    assert rows[0]["status"] == "failed"
+    assert "load" in rows[0]["error"] and "FMU of load" in rows[0]["error"]
+
+
+def _edit_ssd(folder: Path, xpath: str, **attrs) -> None:
+    from lxml import etree
+
+    from cosim.ssp import NS
+
+    ssd = folder / "SystemStructure.ssd"
+    tree = etree.parse(str(ssd))
+    (node,) = tree.getroot().xpath(xpath, namespaces=NS)
+    for k, v in attrs.items():
+        node.set(k, v)
+    tree.write(str(ssd))
+
+
+@pytest.mark.parametrize("xpath, attrs, expect", [
+    ("//ssd:Component[@name='hpu']//ssd:Connector[@name='p_s']/ssc:Real", {"unit": "bar"},
+     "component hpu: connector p_s has unit 'bar', the FMU says 'Pa'"),
+    ("//ssd:Component[@name='hpu']//ssd:Connector[@name='p_s']", {"kind": "input"},
+     "component hpu: connector p_s is declared 'input', the FMU says 'output'"),
+    ("//ssd:Component[@name='boom']//ssv:Parameter[@name='drive']/ssv:String",
+     {"value": ""}, None),
+    ("//ssd:Component[@name='arm']//ssv:Parameter[@name='x0_boom']/ssv:Real",
+     {"value": "abc"}, "component arm: "),
+])
+def test_a_system_file_that_contradicts_its_fmus_is_named(built, tmp_path, xpath, attrs,
+                                                         expect):
+    import shutil
+
+    folder = tmp_path / "system"
+    shutil.copytree(built.folder, folder)
+    _edit_ssd(folder, xpath, **attrs)
+    if expect is None:                  # an empty string is a valid value: no complaint
+        check_system(read_system(folder))
+        return
+    with pytest.raises(SystemDescriptionError) as info:
+        check_system(read_system(folder))
+    assert expect in str(info.value)
+    if "abc" in attrs.values():
+        assert "'abc'" in str(info.value)
+
+
+def test_partial_results_are_exact_rows_of_the_run(built, faulty, tmp_path):
+    """The rows a crashed run kept are the rows the same run writes when it does not crash."""
+    out_ok, out_bad = tmp_path / "ok", tmp_path / "bad"
+    good = build_c_fmu.build(tmp_path / "good", "pallet crash 100", "PalletFine")  # never
+    campaign(built, out_ok, good, scenarios=["abrupt"])
+    campaign(built, out_bad, faulty["crash"], scenarios=["abrupt"])
+    a = np.genfromtxt(out_ok / "abrupt_p.csv", delimiter=",", skip_header=1)
+    b = np.genfromtxt(out_bad / "abrupt_p.partial.csv", delimiter=",", skip_header=1)
+    np.testing.assert_array_equal(a[: len(b)], b)
