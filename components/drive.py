@@ -49,6 +49,7 @@ the delays to its zero-order-hold command record.
 from __future__ import annotations
 
 import math
+import sys
 from collections import deque
 
 import numpy as np
@@ -64,6 +65,9 @@ from .valve import (
     signed_sqrt_slope,
     spool_state_space,
 )
+
+_FMAX = sys.float_info.max
+_FMIN = -_FMAX
 
 DEFAULT_H_MAX = 0.25e-3
 """Default longest internal sub-step of the drive (s)."""
@@ -357,6 +361,10 @@ class ValveCylinder:
             impulse += 0.5 * hs * (f_old + f_new)
             f_old = f_new
             p_a, p_b = pa_new, pb_new
+        if not (_FMIN <= p_a <= _FMAX and _FMIN <= p_b <= _FMAX
+                and all(_FMIN <= a <= _FMAX for a in s)):
+            raise FloatingPointError(f"drive {self.name}: step produced a non-finite state "
+                                     f"(p_a {p_a!r}, p_b {p_b!r}, spool {s!r}); not taken")
         self.spool = s
         self.p_a, self.p_b = p_a, p_b
         self.time = t0 + h

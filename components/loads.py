@@ -206,6 +206,8 @@ class PalletLoad(NoLoad):
             a4, b4 = self.rhs((y + hs * a3, v + hs * b3), y3, tvy)
             y += hs * (a1 + 2 * a2 + 2 * a3 + a4) / 6.0
             v += hs * (b1 + 2 * b2 + 2 * b3 + b4) / 6.0
+        if not (math.isfinite(y) and math.isfinite(v)):
+            raise FloatingPointError(f"pallet step produced a non-finite state ({y!r}, {v!r})")
         self._y, self._v = y, v
 
 

@@ -172,6 +172,9 @@ class PowerUnit:
                 z += ki * e * hs
                 z = 0.0 if z < 0.0 else (1.0 if z > 1.0 else z)
             vol_pump += q_p * hs
+        if not all(math.isfinite(a) for a in (ps, al, ad_, z, vol_pump)):
+            raise FloatingPointError(f"power unit: step produced a non-finite state "
+                                     f"(p_s {ps!r}, swash {al!r}); not taken")
         self.p_s, self.alpha, self.alpha_dot, self.z = ps, al, ad_, z
         self.q_pump = vol_pump / h
         self.swash = 0.0 if al < 0.0 else (1.0 if al > 1.0 else al)

@@ -113,6 +113,42 @@ def build_all(out: str | Path | None = None, force: bool = False, quiet: bool = 
               compiler_flags: tuple[str, ...] = ()) -> Built:
     """Build every FMU (if needed) and the system files into ``out`` (default
     :func:`default_build_dir`)."""
+    wrappers = {t: (wrapper_path(t), ()) for t in FMU_TYPES}
+    return _build_set(out, wrappers, force, quiet, compiler_flags)
+
+
+FLOOR_WRAPPER = '''"""Call-floor variant of the {fmu_type} FMU, for the benchmark: the same
+variables, initialisation and transfers as the model, and a doStep that does no model work."""
+
+from .{module} import {fmu_type} as _Model
+
+
+class {fmu_type}(_Model):
+    def do_step(self, current_time, step_size):
+        self.time = current_time + step_size
+        return True
+'''
+
+
+def build_floor(out: str | Path | None = None, quiet: bool = True) -> Built:
+    """The call-floor system (``<out>/floor``): every FMU with the model's variables and
+    connections but a ``doStep`` that does no work, so that a run of it measures the cost of the
+    FMI calls and the master alone (``python -m cosim bench``)."""
+    out = Path(out) if out is not None else default_build_dir()
+    src = out / "floor" / "sources"
+    src.mkdir(parents=True, exist_ok=True)
+    wrappers = {}
+    for t, module in FMU_TYPES.items():
+        f = src / f"floor_{module}.py"
+        text = FLOOR_WRAPPER.format(fmu_type=t, module=module)
+        if not f.exists() or f.read_text() != text:
+            f.write_text(text)
+        wrappers[t] = (f, (wrapper_path(t),))
+    return _build_set(out / "floor", wrappers, False, quiet, ())
+
+
+def _build_set(out, wrappers: dict[str, tuple[Path, tuple[Path, ...]]], force: bool,
+               quiet: bool, compiler_flags: tuple[str, ...]) -> Built:
     out = Path(out) if out is not None else default_build_dir()
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -129,9 +165,8 @@ def build_all(out: str | Path | None = None, force: bool = False, quiet: bool = 
         paths: dict[str, Path] = {}
         with tempfile.TemporaryDirectory(prefix="backhoe_build_") as tmp:
             binary: Path | None = None
-            for fmu_type in FMU_TYPES:
-                wrapper = wrapper_path(fmu_type)
-                digest = inputs_digest(fmu_type, wrapper, runtime)
+            for fmu_type, (wrapper, extra) in wrappers.items():
+                digest = inputs_digest(fmu_type, wrapper, runtime, extra)
                 target = out / f"{fmu_type}.fmu"
                 paths[fmu_type] = target
                 if not force and target.exists() and manifest.get(fmu_type) == digest:
@@ -140,7 +175,8 @@ def build_all(out: str | Path | None = None, force: bool = False, quiet: bool = 
                 try:
                     if binary is None:
                         binary = compile_binary(Path(tmp) / "pyfmi2.so", compiler_flags)
-                    package_fmu(fmu_type, wrapper, fmu_type, target, binary, runtime, digest)
+                    package_fmu(fmu_type, wrapper, fmu_type, target, binary, runtime, digest,
+                                extra)
                 except PackagingError as exc:
                     raise BuildError(f"{fmu_type}: {exc}") from None
                 problems = validate(target)
@@ -155,7 +191,7 @@ def build_all(out: str | Path | None = None, force: bool = False, quiet: bool = 
         for name in sorted(ssds):
             h.update(name.encode())
             h.update(ssds[name])
-        for fmu_type in FMU_TYPES:
+        for fmu_type in wrappers:
             h.update(manifest[fmu_type].encode())
         ssp, folder = out / SSP_NAME, out / backhoe.SYSTEM_NAME
         if force or manifest.get("system") != h.hexdigest() or not ssp.exists() \

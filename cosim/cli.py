@@ -115,11 +115,17 @@ def _parser() -> argparse.ArgumentParser:
                          "~/.cache/backhoe-cosim/build)")
     bd.add_argument("--force", action="store_true", help="rebuild everything")
 
-    b = sub.add_parser("bench", help="real-time factors of co-simulation and reference")
+    b = sub.add_parser("bench", help="real-time factors: co-simulation, call floor, libcosim, "
+                                     "reference")
     b.add_argument("--out", type=Path, default=Path("results"), help="folder for bench.json")
     b.add_argument("--duration", type=float, default=None,
                    help="simulated time in s (default: the 20 s scenario)")
-    b.add_argument("--ssp", type=Path, default=None, help="system file (default: build/...)")
+    b.add_argument("--build-dir", type=Path, default=None,
+                   help="build folder of the FMUs (default: the default build folder)")
+    b.add_argument("--repeats", type=int, default=2,
+                   help="alternating runs of the co-simulation and the floor (best counts)")
+    b.add_argument("--no-libcosim", action="store_true", help="skip the libcosim run")
+    b.add_argument("--no-reference", action="store_true", help="skip the reference run")
     return p
 
 
@@ -177,8 +183,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "bench":
         from .bench import format_bench, run_bench
 
-        doc = run_bench(args.out, duration=args.duration,
-                        ssp=str(args.ssp) if args.ssp else None)
+        doc = run_bench(args.out, duration=args.duration, build_dir=args.build_dir,
+                        repeats=max(1, args.repeats), libcosim=not args.no_libcosim,
+                        reference=not args.no_reference)
         print(format_bench(doc))
         print(f"\nwritten {(args.out / 'bench.json').resolve()}")
         return 0

@@ -47,39 +47,63 @@ def ensure_built(ssp: str | Path | None = None, build_dir: str | Path | None = N
 
 
 class Recorder:
-    """Observer/manipulator pair filling a RunResult with one row per controller sample."""
+    """Observer/manipulator pair recording one row per controller sample.
 
-    def __init__(self, result: RunResult):
+    Row ``k`` holds the state at ``t_k`` (read before the step) and the command the controller
+    computed from it (read after the step). The row is assembled straight from the master's
+    output buffers in the CSV column order (:func:`cosim.results.column_names`).
+    """
+
+    def __init__(self, result):
         self.r = result
         self.k = 0
-        self.pending: dict | None = None
+        self._state: list | None = None
+        self._pending: list[float] = []
+
+    def _bind(self, ex: Execution) -> None:
+        def src(instance, variable):
+            s = ex.slaves[instance]
+            return (s.outputs.values, s.out_index[variable])
+
+        before = [src("traj", "x_ref"), src("traj", "v_ref"), src("traj", "a_ref")]
+        before += [src("arm", f"x_{c}") for c in CYLINDERS]
+        before += [src("arm", f"v_{c}") for c in CYLINDERS]
+        self._head = before
+        self._tail = [src("dipper", "p_a"), src("dipper", "p_b"), src("hpu", "p_s"),
+                      src("dipper", "x_v"), src("dipper", "f")]
+        self._flows = [src(c, "q_s") for c in CYLINDERS]
+        self._rest = [src("hpu", "swash"), src("arm", "tool_x"), src("arm", "tool_y"),
+                      src("load", "f_x"), src("load", "f_y")]
+        self._u = [src("ctrl", f"u_{c}") for c in CYLINDERS]
+        self._state = before
+
+    def _row_state(self, t: float) -> list[float]:
+        row = [t] + [a[i] for a, i in self._head]
+        tail = [a[i] for a, i in self._tail]
+        flows = sum(a[i] for a, i in self._flows)
+        rest = [a[i] for a, i in self._rest]
+        return [row, tail, flows, rest]
 
     def before(self, ex: Execution, t: float) -> None:  # manipulator: state at t_k
-        self.pending = self._state(ex, t)
+        if self._state is None:
+            self._bind(ex)
+        self._pending = self._row_state(t)
 
     def after(self, ex: Execution) -> None:  # observer: the command computed at t_k
-        row = self.pending
-        row["u"] = [ex.output("ctrl", f"u_{c}") for c in CYLINDERS]
-        self.r.put(self.k, **row)
+        self._put(self._pending)
         self.k += 1
 
     def final(self, ex: Execution) -> None:
-        row = self._state(ex, ex.time)
-        row["u"] = [ex.output("ctrl", f"u_{c}") for c in CYLINDERS]
-        self.r.put(self.k, **row)
+        if self._state is None:
+            self._bind(ex)
+        self._put(self._row_state(ex.time))
 
-    @staticmethod
-    def _state(ex: Execution, t: float) -> dict:
-        o = ex.output
-        return dict(
-            t=t, x_ref=o("traj", "x_ref"), v_ref=o("traj", "v_ref"), a_ref=o("traj", "a_ref"),
-            x=[o("arm", f"x_{c}") for c in CYLINDERS],
-            v=[o("arm", f"v_{c}") for c in CYLINDERS],
-            p_a=o("dipper", "p_a"), p_b=o("dipper", "p_b"), p_s=o("hpu", "p_s"),
-            x_v=o("dipper", "x_v"), f_dipper=o("dipper", "f"),
-            q_supply=sum(o(c, "q_s") for c in CYLINDERS), swash=o("hpu", "swash"),
-            tool=[o("arm", "tool_x"), o("arm", "tool_y")],
-            f_tool=[o("load", "f_x"), o("load", "f_y")])
+    def _put(self, parts) -> None:
+        head, tail, flows, rest = parts
+        u = [a[i] for a, i in self._u]
+        # t, x_ref, v_ref, a_ref, x*4, v*4 | u*4 | error | p_a, p_b, p_s, x_v, f | q | swash,
+        # tool_x, tool_y, f_tool_x, f_tool_y
+        self.r.put_row(self.k, head + u + [head[5] - head[1]] + tail + [flows] + rest)
 
 
 def run_cosim(scenario: str, controller: str, duration: float | None = None,
@@ -146,6 +170,8 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
         finally:
             ex.terminate()
         result.info.update(coupling=coupling, fmu_call_time_s=ex.fmu_call_time(),
+                           fmu_call_time_by_instance_s={n: s.call_time
+                                                        for n, s in ex.slaves.items()},
                            init_passes=ex.init_passes)
         result.finish(wall_time=time.perf_counter() - wall0, error=error)
         return result

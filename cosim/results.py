@@ -81,6 +81,16 @@ class RunResult:
             self.data[key][k] = value
         self.n = max(self.n, k + 1)
 
+    def put_row(self, k: int, row) -> None:
+        """Store sample ``k`` given as one CSV row (:func:`column_names` order)."""
+        d = self.data
+        d["t"][k], d["x_ref"][k], d["v_ref"][k], d["a_ref"][k] = row[0:4]
+        d["x"][k], d["v"][k], d["u"][k] = row[4:8], row[8:12], row[12:16]
+        for j, name in enumerate(SCALARS[4:]):
+            d[name][k] = row[17 + j]
+        d["tool"][k], d["f_tool"][k] = row[24:26], row[26:28]
+        self.n = max(self.n, k + 1)
+
     def truncate(self, n: int) -> None:
         """Keep the first ``n`` samples (after a failure)."""
         self.n = min(self.n, n)
@@ -232,7 +242,10 @@ class StreamingResult:
         self._last: tuple[float, float] | None = None
 
     def put(self, k: int, **values) -> None:
-        row = _flatten(values)
+        self.put_row(k, _flatten(values))
+
+    def put_row(self, k: int, row) -> None:
+        """Record sample ``k`` given as one CSV row (:func:`column_names` order)."""
         os.write(self._fd, (self._fmt % tuple(row)).encode())
         acc = self._acc
         e = row[self._ie]
@@ -248,7 +261,7 @@ class StreamingResult:
         if self.probe is not None:
             self.probe.mem[1:] = (self.n, row[0], *acc)
         if k % self.stride == 0:
-            self._plot.append(values)
+            self._plot.append(list(row))
 
     def truncate(self, n: int) -> None:
         """Nothing to drop: every row put is on disk."""
@@ -262,8 +275,8 @@ class StreamingResult:
     def decimated(self) -> RunResult:
         """Every ``stride``-th row in memory (for the plot)."""
         res = RunResult.empty(self.scenario, self.controller, self.engine, len(self._plot))
-        for j, values in enumerate(self._plot):
-            res.put(j, **values)
+        for j, row in enumerate(self._plot):
+            res.put_row(j, row)
         res.finish(wall_time=self.wall_time, error=self.error)
         return res
 

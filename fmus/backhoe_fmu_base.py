@@ -37,6 +37,8 @@ what pythonfmu 0.7 lacks:
 from __future__ import annotations
 
 import math
+import sys
+from operator import attrgetter
 from typing import Any, ClassVar
 from xml.etree.ElementTree import Element, SubElement
 
@@ -67,6 +69,24 @@ UNITS: dict[str, dict[str, float]] = {
     "1/(Pa.s)": {"kg": -1, "m": 1, "s": 1},
     "m3/(Pa.s)": {"kg": -1, "m": 4, "s": 1},
 }
+
+
+_MAX = sys.float_info.max
+"""The largest finite float: ``-_MAX <= v <= _MAX`` is False exactly for NaN and +-inf."""
+
+
+def _single(name: str):
+    """A reader of one attribute that returns a 1-tuple (as attrgetter does for several)."""
+    get = attrgetter(name)
+    return lambda obj: (get(obj),)
+
+
+def _reader(names):
+    """A reader of the attributes ``names`` that always returns a tuple."""
+    names = tuple(names)
+    if not names:
+        return lambda obj: ()
+    return _single(names[0]) if len(names) == 1 else attrgetter(*names)
 
 
 class UnitReal(Real):
@@ -120,6 +140,10 @@ class BackhoeSlave(Fmi2Slave):
         self._checked: tuple[tuple[str, float, float, float], ...] = ()
         self._clamped: dict[str, list[float]] = {}   # name -> [count, largest excess]
         self._output_vrs: frozenset[int] = frozenset()
+        self._get_cache: tuple = (None, None)
+        self._set_cache: tuple = (None, None)
+        self._read_inputs = _reader(())
+        self._reader_outputs = None
         self._in_init = False
         self._init_stale = True   # a value was set since the component was last built
         self._initialized = False
@@ -165,8 +189,11 @@ class BackhoeSlave(Fmi2Slave):
 
     # pythonfmu's get_real/set_real test each variable's type through an ABC isinstance and
     # call it through two lambdas; our reals are plain attributes, so a table from value
-    # reference to attribute name does the same in a third of the time. Anything else (an
-    # unknown reference, a non-real variable) goes to pythonfmu's own checks and messages.
+    # reference to attribute name does the same in a fraction of the time. A host asks for the
+    # same references every step (the FMU binary even passes the same tuple object), so the
+    # attribute names of the last request are kept and read in one C call (attrgetter).
+    # Anything else (an unknown reference, a non-real variable) goes to pythonfmu's own checks
+    # and messages.
     def _real_tables(self) -> tuple[dict[int, str], dict[int, str]]:
         tables = self._real_attrs
         if tables is None:
@@ -177,27 +204,36 @@ class BackhoeSlave(Fmi2Slave):
             self._real_attrs = tables
             self._output_vrs = frozenset(vr for vr, v in reals.items()
                                          if v.causality == Fmi2Causality.output)
+            self._get_cache = self._set_cache = (None, None)
         return tables
 
     def get_real(self, vrs):
-        table = self._real_tables()[0]
+        key, read = self._get_cache
+        if vrs != key:
+            table = self._real_tables()[0]
+            try:
+                names = [table[vr] for vr in vrs]
+            except KeyError:
+                return super().get_real(vrs)
+            read = attrgetter(*names) if len(names) != 1 else _single(names[0])
+            self._get_cache = (tuple(vrs), read)
         if self._in_init and self._init_stale and not self._output_vrs.isdisjoint(vrs):
             self._initialize_outputs()
         if self._initialized:
             self.on_read(vrs)
-        try:
-            return [float(getattr(self, table[vr])) for vr in vrs]
-        except KeyError:
-            return super().get_real(vrs)
+        return read(self)
 
     def set_real(self, vrs, values):
-        table = self._real_tables()[1]
+        key, names = self._set_cache
+        if vrs != key:
+            table = self._real_tables()[1]
+            if not all(vr in table for vr in vrs):
+                self._init_stale = True
+                return super().set_real(vrs, values)
+            names = tuple(table[vr] for vr in vrs)
+            self._set_cache = (tuple(vrs), names)
         self._init_stale = True
-        if all(vr in table for vr in vrs):
-            for vr, value in zip(vrs, values, strict=True):
-                setattr(self, table[vr], value)
-        else:
-            super().set_real(vrs, values)
+        self.__dict__.update(zip(names, values, strict=True))
 
     def set_string(self, vrs, values):
         self._init_stale = True
@@ -290,20 +326,21 @@ class BackhoeSlave(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
             t, h = float(current_time), float(step_size)
-            if not (math.isfinite(h) and h > 0.0):
+            if not 0.0 < h <= _MAX:
                 raise InputRangeError(f"step size must be > 0 s, got {step_size!r}")
             self.check_inputs(t)
             rollback = self.rollback_on_bad_output
             if rollback:
                 saved = self.model_state()
-                outputs = [getattr(self, n) for n in self._outputs]
+                outputs = self._read_outputs(self)
             self.step(t, h)
-            bad = [n for n in self._outputs if not math.isfinite(getattr(self, n))]
-            if bad:
+            values = self._read_outputs(self)
+            if not all(-_MAX <= v <= _MAX for v in values):
+                bad = [n for n, v in zip(self._outputs, values, strict=True)
+                       if not math.isfinite(v)]
                 if rollback:
                     self.set_model_state(saved)
-                    for n, value in zip(self._outputs, outputs, strict=True):
-                        setattr(self, n, value)
+                    self.__dict__.update(zip(self._outputs, outputs, strict=True))
                 raise InputRangeError(
                     "non-finite output(s) " + ", ".join(bad) + "; step rejected")
         except (InputRangeError, ParameterError, ValueError, ArithmeticError) as exc:
@@ -321,11 +358,20 @@ class BackhoeSlave(Fmi2Slave):
         """
         checked = self._checked
         if not checked:
-            checked = self._checked = tuple((n, *self._ranges[n]) for n in self._inputs)
-        isfinite = math.isfinite
-        for name, lo, hi, tol in checked:
-            value = getattr(self, name)
-            if not isfinite(value):
+            checked = self._checked = tuple(
+                (n, max(lo, -_MAX), min(hi, _MAX), tol)
+                for n in self._inputs for lo, hi, tol in [self._ranges[n]])
+            self._read_inputs = _reader(self._inputs)
+        # fast path: one chained comparison per input (NaN and inf fail it: the bounds are
+        # finite), the details only when something is off
+        values = self._read_inputs(self)
+        for value, (_, lo, hi, _) in zip(values, checked, strict=True):
+            if not lo <= value <= hi:
+                break
+        else:
+            return
+        for value, (name, lo, hi, tol) in zip(values, checked, strict=True):
+            if not math.isfinite(value):
                 raise InputRangeError(f"input {name} = {value!r} is not finite")
             if value < lo or value > hi:
                 excess = lo - value if value < lo else value - hi
@@ -341,9 +387,16 @@ class BackhoeSlave(Fmi2Slave):
         for name in names:
             value = getattr(self, name)
             lo, hi, tol = self._ranges[name]
-            if not (math.isfinite(value) and lo - tol <= value <= hi + tol):
+            if not (-_MAX <= value <= _MAX and lo - tol <= value <= hi + tol):
                 return False
         return True
+
+    @property
+    def _read_outputs(self):
+        reader = self._reader_outputs
+        if reader is None:
+            reader = self._reader_outputs = _reader(self._outputs)
+        return reader
 
     def _clamp(self, name: str, value: float, clamped: float, excess: float) -> None:
         record = self._clamped.get(name)

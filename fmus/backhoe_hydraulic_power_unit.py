@@ -28,6 +28,7 @@ class HydraulicPowerUnit(BackhoeSlave):
 
     output_dependencies = {"p_s": (), "q_pump": (), "swash": ()}
     initial_dependencies = {"p_s": (), "q_pump": _LOADS, "swash": _LOADS}
+    rollback_on_bad_output = False  # the unit takes a step only when its new state is finite
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

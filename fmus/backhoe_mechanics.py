@@ -46,6 +46,7 @@ class BackhoeMechanics(BackhoeSlave):
 
     output_dependencies = {**{n: () for n in _STATE_OUT}, **{n: _TOOL_F for n in _HOLD}}
     initial_dependencies = {**{n: () for n in _STATE_OUT}, **{n: _TOOL_F for n in _HOLD}}
+    rollback_on_bad_output = False  # the arm takes a step only when its new state is finite
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -25,6 +25,7 @@ class Payload(BackhoeSlave):
                            "f_mean_y": ()}
     initial_dependencies = {"f_x": (), "f_y": ("tool_y", "tool_vy"), "f_mean_x": (),
                             "f_mean_y": ("tool_y", "tool_vy")}
+    rollback_on_bad_output = False  # the loads take a step only when their new state is finite
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

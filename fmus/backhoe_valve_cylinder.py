@@ -45,6 +45,7 @@ class ValveCylinder(BackhoeSlave):
         "p_b": ("f_hold", "p_s"),
         "q_s": ("f_hold", "p_s", "u"), "x_v": ("u",),
     }
+    rollback_on_bad_output = False  # the drive takes a step only when its new state is finite
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

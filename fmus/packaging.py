@@ -110,8 +110,9 @@ def _pythonfmu_dir() -> Path:
     return Path(pythonfmu.__file__).resolve().parent
 
 
-def bundle_sources(wrapper: Path) -> dict[str, Path]:
-    """Files of the private bundle of ``wrapper``: {path inside the package: source file}."""
+def bundle_sources(wrapper: Path, extra: tuple[Path, ...] = ()) -> dict[str, Path]:
+    """Files of the private bundle of ``wrapper`` (and of the ``extra`` modules it imports
+    from ``fmus/``): {path inside the package: source file}."""
     files: dict[str, Path] = {}
     comp = _components_dir()
     for f in sorted(comp.rglob("*.py")):
@@ -124,7 +125,8 @@ def bundle_sources(wrapper: Path) -> dict[str, Path]:
                  "fmi2slave", "logmsg", "osutil", "variables"):
         files[f"pythonfmu/{name}.py"] = pfmu / f"{name}.py"
     files["fmus/backhoe_fmu_base.py"] = BASE
-    files[f"fmus/{wrapper.name}"] = wrapper
+    for f in (*extra, wrapper):
+        files[f"fmus/{Path(f).name}"] = Path(f)
     return files
 
 
@@ -342,11 +344,12 @@ found).</li>
 
 
 # ---------------------------------------------------------------------- one FMU
-def inputs_digest(fmu_type: str, wrapper: Path, runtime: PythonRuntime) -> str:
+def inputs_digest(fmu_type: str, wrapper: Path, runtime: PythonRuntime,
+                  extra: tuple[Path, ...] = ()) -> str:
     """Hash of everything that goes into the FMU (sources, binary, runtime, this packager)."""
     h = hashlib.sha256()
     h.update(fmu_type.encode())
-    for rel, f in sorted(bundle_sources(wrapper).items()):
+    for rel, f in sorted(bundle_sources(wrapper, extra).items()):
         h.update(rel.encode())
         h.update(f.read_bytes())
     for f in [*binary_inputs(), Path(__file__)]:
@@ -359,16 +362,18 @@ def inputs_digest(fmu_type: str, wrapper: Path, runtime: PythonRuntime) -> str:
 
 
 def package_fmu(fmu_type: str, wrapper: Path, cls: str, dest: Path, binary: Path,
-                runtime: PythonRuntime | None = None, digest: str | None = None) -> Path:
+                runtime: PythonRuntime | None = None, digest: str | None = None,
+                extra: tuple[Path, ...] = ()) -> Path:
     """Write the FMU ``dest`` for the slave class ``cls`` of the wrapper file ``wrapper``.
 
-    ``binary`` is the compiled :func:`compile_binary` library (the same for every FMU type).
+    ``binary`` is the compiled :func:`compile_binary` library (the same for every FMU type);
+    ``extra`` are further wrapper modules of ``fmus/`` that ``wrapper`` imports.
     """
     runtime = runtime or PythonRuntime.current()
     wrapper = Path(wrapper).resolve()
     if not wrapper.is_file():
         raise PackagingError(f"{fmu_type}: wrapper module {wrapper} not found")
-    digest = digest or inputs_digest(fmu_type, wrapper, runtime)
+    digest = digest or inputs_digest(fmu_type, wrapper, runtime, extra)
     package = f"backhoe_fmu_{digest[:16]}"
     guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"backhoe-cosim:{fmu_type}:{digest}")) + "}"
     module = f"{package}.fmus.{wrapper.stem}"
@@ -376,7 +381,7 @@ def package_fmu(fmu_type: str, wrapper: Path, cls: str, dest: Path, binary: Path
         res = Path(tmp) / "resources"
         pkg = res / package
         modules = []
-        for rel, src in bundle_sources(wrapper).items():
+        for rel, src in bundle_sources(wrapper, extra).items():
             target = pkg / rel
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_text(rewrite_imports(src.read_text(), package, str(src)))

@@ -85,15 +85,14 @@ def _as_model(model) -> ArmModel:
     raise TypeError(f"expected ArmParams or ArmModel, got {type(model).__name__}")
 
 
-def _forces(am: ArmModel, x, v, f, ft, on=(False, False, False, False)):
+def _forces(am: ArmModel, x, v, f, ft, on=(False, False, False, False), pre=None):
     """Mass matrix, net generalised force and the stiff diagonal parts (unchecked kernel).
 
     ``on[i]`` forces the end-stop stiffness and damping of cylinder ``i`` into the returned
     stiff parts even when the stop is not engaged at ``x`` (used when a sub-step reaches it).
+    ``pre`` is ``terms(am.dm, *x, *v)`` when the caller already has it.
     """
-    x0, x1, x2, x3 = x
-    v0, v1, v2, v3 = v
-    M, hv, G, jt = terms(am.dm, x0, x1, x2, x3, v0, v1, v2, v3)
+    M, hv, G, jt = pre if pre is not None else terms(am.dm, *x, *v)
     fx, fy = ft
     r = [0.0] * 4
     bd = [0.0] * 4
@@ -154,18 +153,22 @@ def _engaged(am: ArmModel, x):
     return tuple(not (st[0] <= xi <= st[1]) for xi, st in zip(x, am.stops, strict=True))
 
 
-def ros2_step(am: ArmModel, x, v, f, ft, h):
+def ros2_step(am: ArmModel, x, v, f, ft, h, pre=None):
     """One ROS2 sub-step of length ``h`` (s); returns new ``(x, v)`` tuples. Unchecked kernel.
 
     The stiff matrix holds the end-stop stiffness of every cylinder that is on its stop at the
     start, at the stage point or at the end of the sub-step; when the stage point or the end
     reaches a stop that the first pass did not include, the sub-step is recomputed with it
     (at most once). Without this the stop would enter only through the explicit stage-2 force
-    and a 1e8 N/m spring would be integrated explicitly at 1 ms.
+    and a 1e8 N/m spring would be integrated explicitly at 1 ms. ``pre`` is
+    ``terms(am.dm, *x, *v)`` if the caller has it (computed here otherwise, once for both
+    passes).
     """
     on = _engaged(am, x)
+    if pre is None:
+        pre = terms(am.dm, *x, *v)
     for _ in range(2):
-        xn, vn, x2 = _ros2_pass(am, x, v, f, ft, h, on)
+        xn, vn, x2 = _ros2_pass(am, x, v, f, ft, h, on, pre)
         need = tuple(a or b or c for a, b, c in zip(on, _engaged(am, x2), _engaged(am, xn),
                                                      strict=True))
         if need == on:
@@ -174,9 +177,9 @@ def ros2_step(am: ArmModel, x, v, f, ft, h):
     return xn, vn
 
 
-def _ros2_pass(am: ArmModel, x, v, f, ft, h, on):
+def _ros2_pass(am: ArmModel, x, v, f, ft, h, on, pre):
     gh = _GAMMA * h
-    M, r, bd, kd = _forces(am, x, v, f, ft, on)
+    M, r, bd, kd = _forces(am, x, v, f, ft, on, pre)
     W = [row[:] for row in M]
     for i in range(4):
         W[i][i] += gh * bd[i] + gh * gh * kd[i]
@@ -277,6 +280,7 @@ class Arm:
         self._x = check_strokes(self.DEFAULT_X0 if x0 is None else x0, self.params,
                                 "initial stroke")
         self._v = (0.0,) * 4 if v0 is None else _check_vec(v0, 4, "initial velocity", "m/s")
+        self._terms = None   # terms(dm, *x, *v) of the present state, when computed
 
     # ------------------------------------------------------------------ state
     @property
@@ -298,6 +302,7 @@ class Arm:
         s = _check_vec(state, 8, "arm state", "m or m/s")
         self._x = check_strokes(s[:4], self.params, "stroke")
         self._v = s[4:]
+        self._terms = None
 
     # ------------------------------------------------------------------ outputs
     def joint_coordinates(self) -> np.ndarray:
@@ -325,8 +330,19 @@ class Arm:
         return self._x + self._v + (r[0], r[3], r[6], r[7]) + tool_kernel(km, *self._x, *self._v)
 
     def holding_forces(self, f_tool=(0.0, 0.0)) -> tuple[float, float, float, float]:
-        """Cylinder forces (N) that hold the arm at rest here, see :func:`holding_forces`."""
-        return holding_forces(self._x, f_tool, self._am)
+        """Cylinder forces (N) that hold the arm at rest here, see :func:`holding_forces`.
+
+        ``G`` and ``J_t`` come from the dynamic terms of the present state, which the next
+        :meth:`step` starts from: reading the holding forces every step costs nothing extra.
+        """
+        _, _, g, jt = self._current_terms()
+        fx, fy = f_tool
+        return tuple(g[i] - (jt[i][0] * fx + jt[i][1] * fy) for i in range(4))
+
+    def _current_terms(self):
+        if self._terms is None:
+            self._terms = terms(self._am.dm, *self._x, *self._v)
+        return self._terms
 
     def energy(self) -> tuple[float, float]:
         """``(kinetic, potential)`` energy (J); potential zero at the height of O0."""
@@ -360,8 +376,10 @@ class Arm:
         n = max(1, math.ceil(h / am.max_substep - 1e-9))
         hs = h / n
         x, v = self._x, self._v
+        pre = self._terms
         for _ in range(n):
-            x, v = ros2_step(am, x, v, f, ft, hs)
+            x, v = ros2_step(am, x, v, f, ft, hs, pre)
+            pre = None
         if not all(math.isfinite(a) for a in x + v):
             raise FloatingPointError(f"arm step produced a non-finite state {x + v} from "
                                      f"{self._x + self._v} with forces {f}, {ft}")
@@ -377,3 +395,4 @@ class Arm:
                     x[i], v[i] = hi, min(v[i], 0.0)
             x, v = tuple(x), tuple(v)
         self._x, self._v = x, v
+        self._terms = None
