@@ -314,6 +314,10 @@ class SmcController(Controller):
     updated with the averages and held in between; each is 0 until enough averages exist.
     ``|e|`` and ``sgn e`` use the current quantised sample. Differences below
     :data:`SIGN_TOLERANCE` count as 0.
+
+    The readings of :class:`~components.parameters.control.SmcParams` (``lambda_on``,
+    ``filter``) move ``lam`` to another sign, or update ``u`` only with the averages, by
+    ``n T`` times the rate, holding it in between.
     """
 
     law = "3smc"
@@ -360,9 +364,25 @@ class SmcController(Controller):
                 self._s_v = _sign(a[-1] - a[-2], SIGN_TOLERANCE)
             if len(a) >= 3:
                 self._s_a = _sign(a[-1] - 2.0 * a[-2] + a[-3], SIGN_TOLERANCE)
-        du = -par.alpha * abs(e) ** par.k * (par.lam * _sign(e) + self._s_v + self._s_a)
-        self._u = saturate(self._u + par.sample_time * du, par.u_max)
+            if par.filter == "law":
+                # the whole law every n samples: n samples' worth of du/dt, held in between
+                self._u = saturate(self._u + n * par.sample_time * self._rate(e), par.u_max)
+        if par.filter != "law":
+            self._u = saturate(self._u + par.sample_time * self._rate(e), par.u_max)
         return self._u
+
+    def _rate(self, e: float) -> float:
+        """du/dt of eq. 8.1 with lambda on the sign ``params.lambda_on`` names."""
+        par = self.params
+        s_e, s_v, s_a = _sign(e), self._s_v, self._s_a
+        where = par.lambda_on
+        if where == "e":
+            w = par.lam * s_e + s_v + s_a
+        elif where == "de":
+            w = s_e + par.lam * s_v + s_a
+        else:
+            w = s_e + s_v + par.lam * s_a
+        return -par.alpha * abs(e) ** par.k * w
 
 
 _LAWS: dict[str, type[Controller]] = {

@@ -93,12 +93,15 @@ def _locked(folder: Path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def system_files(fmu_paths: dict[str, Path]) -> dict[str, bytes]:
-    """The ``.ssd`` files of the system: the default run and one variant per run."""
+def system_files(fmu_paths: dict[str, Path], parameters: dict | None = None
+                 ) -> dict[str, bytes]:
+    """The ``.ssd`` files of the system: the default run and one variant per run, with
+    ``parameters`` (``{instance: {name: value}}``) over every run's."""
     def ssd(scenario: str, controller: str) -> bytes:
         from .scenarios import get_scenario
 
-        return write_ssd(backhoe.SYSTEM_NAME, backhoe.instances(scenario, controller),
+        return write_ssd(backhoe.SYSTEM_NAME,
+                         backhoe.instances(scenario, controller, parameters),
                          backhoe.connections(), fmu_paths, order=backhoe.COUPLING_ORDER,
                          stop_time=get_scenario(scenario).duration,
                          step_size=backhoe.STEP_SIZE)
@@ -110,11 +113,28 @@ def system_files(fmu_paths: dict[str, Path]) -> dict[str, bytes]:
 
 
 def build_all(out: str | Path | None = None, force: bool = False, quiet: bool = False,
-              compiler_flags: tuple[str, ...] = ()) -> Built:
+              compiler_flags: tuple[str, ...] = (), parameters: dict | None = None) -> Built:
     """Build every FMU (if needed) and the system files into ``out`` (default
-    :func:`default_build_dir`)."""
+    :func:`default_build_dir`).
+
+    ``parameters`` (``{instance: {name: value}}``, checked against every run of the system
+    first) are written into every variant of the SSP, for use in other tools. The default
+    build folder always holds the default system (the commands build into it when needed and
+    take their own ``--set``), so a build with parameters needs its own ``out``.
+    """
+    if parameters:
+        if out is None:
+            raise BuildError("a build with parameters needs its own --out folder (the default "
+                             "build folder holds the default system)")
+        from components.errors import ParameterError
+
+        try:
+            for scenario, controller in backhoe.runs():
+                backhoe.check_overrides(parameters, scenario, controller, "cosim")
+        except ParameterError as exc:
+            raise BuildError(str(exc)) from None
     wrappers = {t: (wrapper_path(t), ()) for t in FMU_TYPES}
-    return _build_set(out, wrappers, force, quiet, compiler_flags)
+    return _build_set(out, wrappers, force, quiet, compiler_flags, parameters)
 
 
 FLOOR_WRAPPER = '''"""Call-floor variant of the {fmu_type} FMU, for the benchmark: the same
@@ -148,7 +168,8 @@ def build_floor(out: str | Path | None = None, quiet: bool = True) -> Built:
 
 
 def _build_set(out, wrappers: dict[str, tuple[Path, tuple[Path, ...]]], force: bool,
-               quiet: bool, compiler_flags: tuple[str, ...]) -> Built:
+               quiet: bool, compiler_flags: tuple[str, ...],
+               parameters: dict | None = None) -> Built:
     out = Path(out) if out is not None else default_build_dir()
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -186,7 +207,7 @@ def _build_set(out, wrappers: dict[str, tuple[Path, tuple[Path, ...]]], force: b
                 manifest[fmu_type] = digest
                 manifest_file.write_text(json.dumps(manifest, indent=2))
                 say(f"built      {target}")
-        ssds = system_files(paths)
+        ssds = system_files(paths, parameters)
         h = hashlib.sha256()
         for name in sorted(ssds):
             h.update(name.encode())

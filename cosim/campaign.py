@@ -36,12 +36,18 @@ def simulate(engine: str, scenario: str, controller: str, duration: float | None
     """Run one scenario x controller on ``engine`` in this process and return its result.
 
     ``options`` go to the engine: for ``cosim`` ``ssp``, ``replace``, ``coupling``, and for
-    both ``recorder`` and ``should_stop`` (see :func:`cosim.engine.run_cosim`).
+    both ``parameters``, ``recorder`` and ``should_stop`` (see :func:`cosim.engine.run_cosim`,
+    :class:`cosim.reference.ReferenceSimulation`); for ``reference`` ``tighten``, a factor
+    that divides every integrator tolerance.
     """
     if engine == "reference":
         from .reference import ReferenceSimulation
 
         run = {k: options.pop(k) for k in ("recorder", "should_stop") if k in options}
+        if "tighten" in options:   # tolerances divided by this factor (cosim.agreement)
+            from .reference import Tolerances
+
+            options["tolerances"] = Tolerances().tightened(float(options.pop("tighten")))
         return ReferenceSimulation(scenario, controller, duration=duration, **options).run(**run)
     if engine == "cosim":
         from .engine import run_cosim
@@ -90,6 +96,16 @@ def check_options(engine: str, scenarios, controllers, duration, timeout, jobs,
         raise CampaignError(f"--timeout must be a positive number of seconds, got {timeout!r}")
     if jobs is not None and not (isinstance(jobs, int) and jobs >= 1):
         raise CampaignError(f"--jobs must be a whole number >= 1, got {jobs!r}")
+    from components.errors import ParameterError
+
+    from .system import check_overrides
+
+    parameters = options.get("parameters") or {}
+    try:
+        checked = [check_overrides(parameters, s, c, engine)
+                   for s in scenarios for c in controllers]
+    except ParameterError as exc:
+        raise CampaignError(f"parameters: {exc}") from None
     if engine == "cosim":
         from .ssp import SystemDescriptionError, check_system, read_system, replace_fmu
 
@@ -101,11 +117,31 @@ def check_options(engine: str, scenarios, controllers, duration, timeout, jobs,
                 system = read_system(ssp, tmp)
                 for inst, path in (options.get("replace") or {}).items():
                     system = replace_fmu(system, inst, path)
-                check_system(system)
+                fmus = check_system(system)
             except SystemDescriptionError as exc:
                 raise CampaignError(str(exc)) from None
+        for overrides in checked[:1]:
+            _check_fmu_parameters(overrides, fmus)
     elif options.get("replace") or options.get("ssp"):
         raise CampaignError("--replace and --ssp apply to --engine cosim only")
+
+
+def _check_fmu_parameters(overrides: dict, fmus: dict) -> None:
+    """Every override names a parameter of its instance's FMU, of its type and range."""
+    from .ssp import check_value
+
+    for inst, values in overrides.items():
+        if inst not in fmus:
+            raise CampaignError(f"parameters: no instance {inst!r} in the system")
+        variables = fmus[inst].variables
+        for name, value in values.items():
+            v = variables.get(name)
+            if v is None or v.causality != "parameter":
+                raise CampaignError(f"parameters: {inst}.{name}: not a parameter of "
+                                    f"{fmus[inst].path.name}")
+            why = check_value(inst, v, value)
+            if why is not None:
+                raise CampaignError(f"parameters: {why}")
 
 
 def run_campaign(engine: str, scenarios=None, controllers=None, out: str | Path = "results",

@@ -14,6 +14,8 @@ One run, or a subset::
     python -m cosim run --scenario progressive --controller vff-pi-hp --out results
     python -m cosim campaign --scenario abrupt --controller p --controller 3smc
     python -m cosim run --scenario progressive --controller p --replace load=my_chain.fmu
+    python -m cosim campaign --set dipper.k_a_scale=0.77 --out results-ka   # a reading
+    python -m cosim campaign --params my_machine.toml --out results-mine
     python -m cosim bench --out results                          # real-time factors
 
 Design analyses of Chapters 4-6 (linear model, worst case, Bode/margins, QP plots, workspace),
@@ -35,6 +37,28 @@ from components.parameters.names import CYLINDERS
 
 from .campaign import ENGINES, Campaign, CampaignError, format_table
 from .scenarios import CONTROLLERS, SCENARIOS
+
+
+def parameter_options(sp) -> None:
+    """``--params FILE`` and ``--set INSTANCE.NAME=VALUE`` (:mod:`cosim.parameters`)."""
+    sp.add_argument("--params", action="append", default=[], type=Path, metavar="FILE.toml",
+                    help="parameter file: [instance] tables of name = value (repeatable; "
+                         "docs/model-notes.md lists the settings)")
+    sp.add_argument("--set", action="append", default=[], dest="assignments",
+                    metavar="INSTANCE.NAME=VALUE",
+                    help="change one parameter, e.g. dipper.k_a_scale=0.77 or "
+                         "drives.eps_air_scale=2 (repeatable, after --params)")
+
+
+def _parameters(args) -> dict | None:
+    """The parameters of ``--params``/``--set``; ``None`` (message printed) when unreadable."""
+    from .parameters import ParameterFileError, collect
+
+    try:
+        return collect(args.params, args.assignments)
+    except ParameterFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return None
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -65,6 +89,7 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--resume", action="store_true",
                         help="keep the complete results of earlier runs with the same "
                              "settings in --out and run only the others")
+        parameter_options(sp)
 
     c = sub.add_parser("campaign", help="run scenarios x controllers in parallel")
     common(c)
@@ -109,11 +134,41 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
     a.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    rd = sub.add_parser("readings", help="the effect of every reading of the thesis on "
+                                         "Table 8.1 (each alternative as a campaign)")
+    rd.add_argument("--engine", choices=ENGINES, default="cosim",
+                    help="simulation engine (default: %(default)s)")
+    rd.add_argument("--out", type=Path, default=Path("readings"),
+                    help="output folder: readings.md, readings.json and one campaign folder "
+                         "per alternative (default: %(default)s)")
+    rd.add_argument("--duration", type=float, default=None,
+                    help="simulated time in s (default: each scenario's length)")
+    rd.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
+    rd.add_argument("--build-dir", type=Path, default=None,
+                    help="build folder of the FMUs (default: the default build folder)")
+    rd.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    ag = sub.add_parser("agreement", help="co-simulation vs reference, judged by the "
+                                          "reference's own spread under tighter tolerances")
+    ag.add_argument("--out", type=Path, default=Path("agreement"),
+                    help="output folder: the campaigns and agreement.md "
+                         "(default: %(default)s)")
+    ag.add_argument("--spread", type=Path, default=None, metavar="JSON",
+                    help="use a measured spread (e.g. tests/data/reference_spread.json) "
+                         "instead of measuring it (3 reference campaigns)")
+    ag.add_argument("--duration", type=float, default=None,
+                    help="simulated time in s (default: each scenario's length)")
+    ag.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
+    ag.add_argument("--build-dir", type=Path, default=None,
+                    help="build folder of the FMUs (default: the default build folder)")
+    ag.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     bd = sub.add_parser("build", help="build the FMUs and BackhoeSystem.ssp (what changed)")
     bd.add_argument("--out", type=Path, default=None,
                     help="output folder (default: $BACKHOE_COSIM_BUILD or "
                          "~/.cache/backhoe-cosim/build)")
     bd.add_argument("--force", action="store_true", help="rebuild everything")
+    parameter_options(bd)
 
     b = sub.add_parser("bench", help="real-time factors: co-simulation, call floor, libcosim, "
                                      "reference")
@@ -158,6 +213,33 @@ def _analyze(args) -> int:
     return 0
 
 
+def _agreement(args) -> int:
+    from .agreement import agreement_table, load_spread, measure_spread
+    from .build import BuildError
+    from .engine import ensure_built
+
+    progress = not args.no_progress
+    try:
+        ssp = str(ensure_built(None, args.build_dir))
+        if args.spread is not None:
+            spread = load_spread(args.spread)
+            Campaign("reference", None, None, args.out / "tol-1", jobs=args.jobs,
+                     duration=args.duration, progress=progress).run()
+        else:
+            spread = measure_spread(args.out, jobs=args.jobs, duration=args.duration,
+                                    progress=progress)
+        Campaign("cosim", None, None, args.out / "cosim", jobs=args.jobs, progress=progress,
+                 duration=args.duration, options={"ssp": ssp}).run()
+    except (BuildError, CampaignError, OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    table, ok = agreement_table(args.out / "cosim", args.out / "tol-1", spread)
+    (args.out / "agreement.md").write_text(table + "\n")
+    print(table)
+    print(f"\nwritten {(args.out / 'agreement.md').resolve()}")
+    return 0 if ok else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if getattr(args, "duration", None) is not None:
@@ -173,12 +255,34 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "build":
         from .build import BuildError, build_all
 
+        parameters = _parameters(args)
+        if parameters is None:
+            return 2
         try:
-            built = build_all(args.out, force=args.force)
+            built = build_all(args.out, force=args.force, parameters=parameters)
         except BuildError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
         print(f"FMUs and {built.ssp.name} in {built.ssp.parent}")
+        return 0
+    if args.command == "agreement":
+        return _agreement(args)
+    if args.command == "readings":
+        from .build import BuildError
+        from .engine import ensure_built
+        from .readings import format_readings, measure
+
+        options = {}
+        try:
+            if args.engine == "cosim":
+                options["ssp"] = str(ensure_built(None, args.build_dir))
+            doc = measure(args.out, args.engine, jobs=args.jobs, duration=args.duration,
+                          progress=not args.no_progress, options=options)
+        except (BuildError, CampaignError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2 if isinstance(exc, CampaignError) else 1
+        print(format_readings(doc))
+        print(f"\nwritten {(args.out / 'readings.md').resolve()}")
         return 0
     if args.command == "bench":
         from .bench import format_bench, run_bench
@@ -189,7 +293,10 @@ def main(argv: list[str] | None = None) -> int:
         print(format_bench(doc))
         print(f"\nwritten {(args.out / 'bench.json').resolve()}")
         return 0
-    options = {}
+    parameters = _parameters(args)
+    if parameters is None:
+        return 2
+    options = {"parameters": parameters} if parameters else {}
     if args.engine == "cosim":
         replace = {}
         for item in args.replace:
@@ -199,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
                       file=sys.stderr)
                 return 2
             replace[inst] = path
-        options = {"replace": replace, "coupling": args.coupling}
+        options.update(replace=replace, coupling=args.coupling)
         from .build import BuildError
         from .engine import ensure_built
 

@@ -22,7 +22,7 @@ from .master import CosimError, Execution
 from .results import RunResult
 from .scenarios import get_scenario
 from .ssp import SystemDescriptionError, check_system, read_system, replace_fmu
-from .system import run_parameters
+from .system import check_overrides, run_parameters
 
 RECORDED = {
     **{c: ["q_s"] for c in CYLINDERS},
@@ -110,7 +110,7 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
               ssp: str | Path | None = None, replace: dict[str, str] | None = None,
               coupling: str = "gauss-seidel", step_size: float = 1e-3,
               events=(), order=None, recorder=None, should_stop=None, probe=None,
-              workdir: str | Path | None = None) -> RunResult:
+              workdir: str | Path | None = None, parameters: dict | None = None) -> RunResult:
     """Run one scenario x controller through the FMUs.
 
     A bad system or option raises (:class:`~cosim.ssp.SystemDescriptionError`, ``ValueError``)
@@ -123,11 +123,15 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
     disk as they come); ``should_stop()`` is asked before every step (an interrupt ends the run
     there, ``result.error`` says so); ``probe`` (:class:`~cosim.results.Probe`) is kept current
     with the instance being called. The system and the FMUs are unpacked into ``workdir``
-    (default: a temporary folder, removed at the end).
+    (default: a temporary folder, removed at the end). ``parameters`` (``{instance or group:
+    {name: value}}``, :mod:`cosim.parameters`) change the FMUs' parameters over the run's;
+    they are checked before the run (:func:`cosim.system.check_overrides`, and against the
+    FMUs' declared types and ranges).
     """
     wall0 = time.perf_counter()
     sc = get_scenario(scenario)
     duration = check_duration(sc.duration if duration is None else duration, step_size)
+    overrides = check_overrides(parameters, scenario, controller, "cosim")
     tmp = None
     if workdir is None:
         workdir = tmp = Path(tempfile.mkdtemp(prefix="backhoe_run_"))
@@ -145,7 +149,8 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
         result = recorder if recorder is not None else RunResult.empty(
             scenario, controller, "cosim", n + 1)
         ex = Execution(system, fmus, step_size=step_size, coupling=coupling, order=order,
-                       parameters=run_parameters(scenario, controller), outputs=RECORDED,
+                       parameters=run_parameters(scenario, controller, overrides),
+                       outputs=RECORDED,
                        workdir=Path(workdir) / "fmus")
         ex.probe = probe
         (Path(workdir) / "order.json").write_text(json.dumps(ex.order))  # names the probe's index

@@ -149,6 +149,12 @@ class FmuInstance:
     def set_string(self, vrs: Sequence[int], values: Sequence[str]) -> None:
         self._checked("fmi2SetString", lambda: self._fmu.setString(list(vrs), list(values)))
 
+    def set_integers(self, vrs: Sequence[int], values: Sequence[int]) -> None:
+        self._checked("fmi2SetInteger", lambda: self._fmu.setInteger(list(vrs), list(values)))
+
+    def set_booleans(self, vrs: Sequence[int], values: Sequence[bool]) -> None:
+        self._checked("fmi2SetBoolean", lambda: self._fmu.setBoolean(list(vrs), list(values)))
+
     # ------------------------------------------------------------------ hot path
     def set_real(self, t: Transfer) -> None:
         """``fmi2SetReal`` of ``t.values`` (filled by the caller)."""

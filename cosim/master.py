@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .fmu_adapter import FmuCallError, FmuInstance, Transfer
-from .ssp import FmuSpec, SystemDescriptionError, SystemSpec, safe_extract
+from .ssp import FmuSpec, SystemDescriptionError, SystemSpec, check_value, safe_extract
 
 
 class CosimError(RuntimeError):
@@ -232,8 +232,15 @@ class Execution:
             v = s.spec.variables.get(p)
             if v is None:
                 raise CosimError(f"{s.name}: no parameter {p!r}", s.name, self.time)
+            why = check_value(s.name, v, value)
+            if why is not None:
+                raise CosimError(f"parameter {why}", s.name, self.time)
             if v.type == "String":
                 self._call(s, s.fmu.set_string, [v.value_reference], [str(value)])
+            elif v.type == "Integer":
+                self._call(s, s.fmu.set_integers, [v.value_reference], [int(value)])
+            elif v.type == "Boolean":
+                self._call(s, s.fmu.set_booleans, [v.value_reference], [bool(value)])
             else:
                 self._call(s, s.fmu.set_reals, [v.value_reference], [value])
 

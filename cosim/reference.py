@@ -32,20 +32,20 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import Radau
 
+from components.controllers import make_controller
 from components.drive import ValveCylinder
-from components.errors import InputRangeError
+from components.errors import InputRangeError, ParameterError
 from components.loads import PalletLoad, make_load
 from components.mechanics import arm_model, holding_forces
 from components.mechanics.integration import accel_kernel
 from components.mechanics.kinematics import tool_kernel
-from components.parameters.hydraulics import PowerUnitParams, drive_params
-from components.parameters.mechanics import ArmParams
 from components.parameters.names import CYLINDERS
 from components.power_unit import PowerUnit
 from components.trajectory import Trajectory
 
 from .results import RunResult
-from .scenarios import Scenario, controller_for, get_scenario
+from .scenarios import Scenario, get_scenario
+from .system import POSTURE, builder_args, check_overrides
 
 SAMPLE_TIME = 1e-3
 """PLC sample time (s)."""
@@ -85,14 +85,19 @@ class ReferenceSimulation:
     tolerances : Tolerances
     duration : float, optional
         Simulated time (s); default the scenario's.
+    parameters : dict, optional
+        Settings ``{instance: {name: value}}`` as on the co-simulation (the instance names of
+        :data:`cosim.system.INSTANCES`, the settings of :data:`cosim.system.SETTINGS` and the
+        arm's initial strokes ``x0_<cylinder>``); the components are built from them by the
+        same functions as the FMUs'. Checked here: a bad name or value raises
+        :class:`~components.errors.ParameterError` naming it.
     """
 
     scenario: Scenario | str
     controller: str
     tolerances: Tolerances = field(default_factory=Tolerances)
     duration: float | None = None
-    pu_params: PowerUnitParams = field(default_factory=PowerUnitParams)
-    arm_params: ArmParams = field(default_factory=ArmParams)
+    parameters: dict | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.scenario, str):
@@ -102,13 +107,28 @@ class ReferenceSimulation:
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise InputRangeError(f"duration must be > 0 s, got {self.duration!r}")
         self.trajectory = Trajectory(sc.profile)
+        settings = check_overrides(self.parameters, sc.name, self.controller, "reference")
+        self.parameters = settings
+        ctrl = settings.get("ctrl", {})
+        if ctrl.get("sample_time", SAMPLE_TIME) != SAMPLE_TIME:
+            raise ParameterError(f"ctrl.sample_time = {ctrl['sample_time']!r}: the reference "
+                                 f"samples the controller every {SAMPLE_TIME:g} s")
+
+        def built(inst):
+            values = {k: v for k, v in settings.get(inst, {}).items() if k not in POSTURE}
+            return builder_args(inst, values, sc.load, self.controller, sc.name)
+
+        self.pu_params = built("hpu")
         self.hpu = PowerUnit(self.pu_params)
-        self.drives = [ValveCylinder(drive_params(n)) for n in CYLINDERS]
+        self.drives = [ValveCylinder(built(n)) for n in CYLINDERS]
+        self.arm_params = built("arm")
         self.arm = arm_model(self.arm_params)
-        self.load = _LoadODE(sc.load)
-        x0 = sc.initial_strokes(self.trajectory.evaluate(0.0)[0])
+        self.load = _LoadODE(sc.load, built("load"))
+        x0 = list(sc.initial_strokes(self.trajectory.evaluate(0.0)[0]))
+        for i, name in enumerate(POSTURE):
+            x0[i] = settings.get("arm", {}).get(name, x0[i])
         self.x0 = tuple(float(a) for a in x0)
-        self.ctrl = controller_for(sc.name, self.controller, x_hold=self.x0)
+        self.ctrl = make_controller(self.controller, built("ctrl"), x_hold=self.x0)
         # state layout: [hpu(4) | drive_0 | ... | drive_3 | x(4) v(4) | load]
         n = PowerUnit.n_states
         self._slices = []
@@ -277,8 +297,8 @@ class ReferenceSimulation:
 class _LoadODE:
     """A load of :mod:`components.loads` in the form the monolithic integrator needs."""
 
-    def __init__(self, kind: str):
-        self.model = make_load(kind)
+    def __init__(self, kind: str, params=None):
+        self.model = make_load(kind, params)
         self.pallet = isinstance(self.model, PalletLoad)
         self.n_states = 2 if self.pallet else 0
 

@@ -22,6 +22,7 @@ Annotations this project writes and reads (other tools ignore them):
 from __future__ import annotations
 
 import atexit
+import math
 import shutil
 import tempfile
 import zipfile
@@ -55,6 +56,8 @@ class VariableSpec:
     variability: str
     unit: str | None
     start: str | None
+    min: float | None = None
+    max: float | None = None
 
 
 @dataclass(frozen=True)
@@ -244,8 +247,13 @@ def _parse_ssd(ssd_file: Path, root_dir: Path) -> SystemSpec:
                 what = f"component {name}: parameter {p.get('name')}"
                 if kind == "String":
                     params[p.get("name")] = raw
-                elif kind in ("Real", "Integer"):
+                elif kind == "Real":
                     params[p.get("name")] = _float(raw, what)
+                elif kind == "Integer":
+                    x = _float(raw, what)
+                    if x != int(x):
+                        raise SystemDescriptionError(f"{what}: Integer value {raw!r}")
+                    params[p.get("name")] = int(x)
                 elif kind == "Boolean":
                     params[p.get("name")] = float(raw in ("true", "1"))
                 else:
@@ -331,7 +339,8 @@ def read_fmu(path: Path, component: str) -> FmuSpec:
         raise SystemDescriptionError(
             f"component {component}: {path.name} is FMI {md.fmiVersion}, expected 2.0")
     variables = {v.name: VariableSpec(v.name, v.valueReference, v.type, v.causality,
-                                      v.variability, v.unit, v.start)
+                                      v.variability, v.unit, v.start, _bound(v.min),
+                                      _bound(v.max))
                  for v in md.modelVariables}
     init = {d.name for u in md.initialUnknowns for d in u.dependencies
             if d.causality == "input"}
@@ -339,6 +348,37 @@ def read_fmu(path: Path, component: str) -> FmuSpec:
     return FmuSpec(path, md.coSimulation.modelIdentifier, md.guid,
                    bool(md.coSimulation.canGetAndSetFMUstate), variables,
                    frozenset(init - feedthrough))
+
+
+def _bound(text) -> float | None:
+    try:
+        return None if text is None else float(text)
+    except (TypeError, ValueError):
+        return None
+
+
+def check_value(component: str, v: VariableSpec, value) -> str | None:
+    """Why ``value`` cannot be given to the FMU variable ``v`` (type, declared range), or
+    ``None`` when it can."""
+    where = f"{component}.{v.name} = {value!r}"
+    if v.type == "String":
+        return None if isinstance(value, str) else f"{where}: a String parameter, got a number"
+    if isinstance(value, str) or isinstance(value, bool) and v.type != "Boolean":
+        return f"{where}: a {v.type} parameter, got {type(value).__name__}"
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        return f"{where}: not a number"
+    if not math.isfinite(x):
+        return f"{where}: not finite"
+    if v.type == "Integer" and x != int(x):
+        return f"{where}: an Integer parameter, got a fraction"
+    unit = f" {v.unit}" if v.unit else ""
+    if (v.min is not None and x < v.min) or (v.max is not None and x > v.max):
+        lo = "-inf" if v.min is None else f"{v.min:g}"
+        hi = "inf" if v.max is None else f"{v.max:g}"
+        return f"{where}{unit}: outside the declared range [{lo}, {hi}]"
+    return None
 
 
 def check_system(system: SystemSpec) -> dict[str, FmuSpec]:
@@ -356,6 +396,8 @@ def check_system(system: SystemSpec) -> dict[str, FmuSpec]:
             elif (v.type == "String") != isinstance(value, str):
                 problems.append(f"component {name}: parameter {p} is {v.type}, "
                                 f"got {type(value).__name__} {value!r}")
+            elif (why := check_value(name, v, value)) is not None:
+                problems.append(f"component {why}")
     for name, comp in system.components.items():
         variables = fmus[name].variables
         for c in comp.connectors:
@@ -485,8 +527,8 @@ def write_ssd(name: str, instances: list[InstanceSpec], connections: list[Connec
                 SubElement(c, _q("ssc", "Real"), {"unit": v.unit} if v.unit else {})
                 if v.unit:
                     units[v.unit] = next(u for u in md.unitDefinitions if u.name == v.unit)
-            elif v.type == "String":
-                SubElement(c, _q("ssc", "String"))
+            elif v.type in ("String", "Integer", "Boolean"):
+                SubElement(c, _q("ssc", v.type))
         if inst.parameters:
             binds = SubElement(comp, _q("ssd", "ParameterBindings"))
             bind = SubElement(binds, _q("ssd", "ParameterBinding"))
@@ -498,6 +540,8 @@ def write_ssd(name: str, instances: list[InstanceSpec], connections: list[Connec
                 p = SubElement(params, _q("ssv", "Parameter"), {"name": pname})
                 if isinstance(value, str):
                     SubElement(p, _q("ssv", "String"), {"value": value})
+                elif isinstance(value, int) and not isinstance(value, bool):
+                    SubElement(p, _q("ssv", "Integer"), {"value": str(value)})
                 else:
                     SubElement(p, _q("ssv", "Real"), {"value": repr(float(value))})
     cons = SubElement(system, _q("ssd", "Connections"))

@@ -24,7 +24,22 @@ the trajectory before the controller by 0.049 mm on abrupt/VFF-PI-HP (0.0025 mm 
 
 from __future__ import annotations
 
+from components.errors import ParameterError
 from components.parameters.names import CYLINDERS, LAW_NAMES, SCENARIO_NAMES
+from components.parameters.settings import (
+    ARM_SETTINGS,
+    CONTROL_SETTINGS,
+    DRIVE_SETTINGS,
+    LOAD_SETTINGS,
+    POWER_UNIT_SETTINGS,
+    Setting,
+    arm_from_settings,
+    check_settings,
+    control_from_settings,
+    drive_from_settings,
+    load_params_from_settings,
+    power_unit_from_settings,
+)
 
 from .scenarios import get_scenario
 from .ssp import ConnectionSpec, InstanceSpec
@@ -41,8 +56,111 @@ def variant_name(scenario: str, controller: str) -> str:
     return f"{scenario}_{controller}"
 
 
-def run_parameters(scenario: str = DEFAULT_RUN[0], controller: str = DEFAULT_RUN[1]) -> dict:
-    """Parameter values per instance for one scenario x controller run."""
+INSTANCES = ("hpu", *CYLINDERS, "arm", "load", "traj", "ctrl")
+"""The instances of the system."""
+GROUPS = {"drives": CYLINDERS}
+"""Names that stand for several instances in settings (``drives.k_a_scale=0.77``)."""
+RUN_PARAMETERS = {**{d: ("drive",) for d in CYLINDERS}, "load": ("kind",), "traj": ("profile",),
+                  "ctrl": ("law", "scenario")}
+"""Parameters that the run itself sets (scenario, controller): not settings."""
+SETTINGS: dict[str, dict[str, Setting]] = {
+    "hpu": POWER_UNIT_SETTINGS, **{d: DRIVE_SETTINGS for d in CYLINDERS},
+    "arm": ARM_SETTINGS, "load": LOAD_SETTINGS, "traj": {}, "ctrl": CONTROL_SETTINGS,
+}
+"""The settings of every instance: the parameters a run may change on both engines (the FMUs
+declare them under the same names; the reference builds its components from them). The arm's
+initial strokes ``x0_<cylinder>`` may be changed too (the posture)."""
+POSTURE = tuple(f"x0_{c}" for c in CYLINDERS)
+
+
+def expand_groups(overrides: dict | None) -> dict[str, dict]:
+    """``{instance or group: {name: value}}`` with groups (:data:`GROUPS`) spread over their
+    instances; a value given for an instance wins over its group's."""
+    out: dict[str, dict] = {}
+    for key, values in (overrides or {}).items():
+        if key in GROUPS:
+            for inst in GROUPS[key]:
+                out.setdefault(inst, {})
+                for name, value in values.items():
+                    out[inst].setdefault(name, value)
+        else:
+            out.setdefault(key, {}).update(values)
+    return out
+
+
+def check_overrides(overrides: dict | None, scenario: str, controller: str,
+                    engine: str = "cosim") -> dict[str, dict]:
+    """Settings ``{instance: {name: value}}`` checked for one run on ``engine``.
+
+    Names and values are checked against :data:`SETTINGS` and by building the components'
+    parameter sets with them, so that a bad name or value fails before anything runs, with an
+    error naming the instance, the setting and the value (:class:`ParameterError`). On the
+    ``cosim`` engine, an instance's other FMU parameters (e.g. ``h_max``) are allowed too and
+    checked against the FMU when the run starts; the reference has only the settings.
+    """
+    out = expand_groups(overrides)
+    sc = get_scenario(scenario)
+    for inst, values in out.items():
+        if inst not in SETTINGS:
+            raise ParameterError(f"no instance {inst!r} in the system; instances: "
+                                 f"{', '.join(INSTANCES)} (group: {', '.join(GROUPS)})")
+        if not isinstance(values, dict):
+            raise ParameterError(f"{inst}: settings must be name = value pairs, got "
+                                 f"{values!r}")
+        fixed = sorted(set(values) & set(RUN_PARAMETERS.get(inst, ())))
+        if fixed:
+            raise ParameterError(f"{inst}.{fixed[0]} is set by the run (scenario "
+                                 f"{scenario!r}, controller {controller!r}); choose the run "
+                                 "instead")
+        table = SETTINGS[inst]
+        known = set(table) | (set(POSTURE) if inst == "arm" else set())
+        extra = sorted(set(values) - known)
+        if extra and engine != "cosim":
+            raise ParameterError(
+                f"{inst}: {', '.join(map(repr, extra))} not a setting of the {engine} engine; "
+                f"settings: {', '.join(sorted(known)) or 'none'}")
+        mine = {k: v for k, v in values.items() if k in table}
+        check_settings(table, mine, inst)
+        builder_args(inst, mine, sc.load, controller, sc.name)
+        if inst == "arm":
+            from .ssp import VariableSpec, check_value
+
+            for name in set(values) & set(POSTURE):
+                i = POSTURE.index(name)
+                lo, hi = _valid_strokes()[i]
+                why = check_value("arm", VariableSpec(name, 0, "Real", "parameter", "fixed",
+                                                      "m", None, lo, hi), values[name])
+                if why is not None:
+                    raise ParameterError(why)
+    return out
+
+
+def _valid_strokes():
+    from components.parameters.mechanics import ArmParams
+
+    return ArmParams().valid_range
+
+
+def builder_args(inst: str, settings: dict, load: str, controller: str, scenario: str):
+    """The component parameter set of ``inst`` built from its settings (the one route from
+    settings to parameters, shared by :func:`check_overrides` and the reference)."""
+    if inst == "hpu":
+        return power_unit_from_settings(**settings)
+    if inst in CYLINDERS:
+        return drive_from_settings(inst, **settings)
+    if inst == "arm":
+        return arm_from_settings(**settings)
+    if inst == "load":
+        return load_params_from_settings(load, **settings)
+    if inst == "ctrl":
+        return control_from_settings(controller, scenario, **settings)
+    return None
+
+
+def run_parameters(scenario: str = DEFAULT_RUN[0], controller: str = DEFAULT_RUN[1],
+                   overrides: dict | None = None) -> dict:
+    """Parameter values per instance for one scenario x controller run, with ``overrides``
+    (``{instance or group: {name: value}}``, :func:`expand_groups`) on top."""
     sc = get_scenario(scenario)
     from components.trajectory import Trajectory
 
@@ -54,13 +172,16 @@ def run_parameters(scenario: str = DEFAULT_RUN[0], controller: str = DEFAULT_RUN
     params["load"] = {"kind": sc.load}
     params["traj"] = {"profile": sc.profile}
     params["ctrl"] = {"law": controller, "scenario": sc.name}
+    for inst, values in expand_groups(overrides).items():
+        params.setdefault(inst, {}).update(values)
     return params
 
 
-def instances(scenario: str = DEFAULT_RUN[0], controller: str = DEFAULT_RUN[1]
-              ) -> list[InstanceSpec]:
-    """The nine instances of the system with the parameters of one run."""
-    p = run_parameters(scenario, controller)
+def instances(scenario: str = DEFAULT_RUN[0], controller: str = DEFAULT_RUN[1],
+              overrides: dict | None = None) -> list[InstanceSpec]:
+    """The nine instances of the system with the parameters of one run (and ``overrides``,
+    :func:`run_parameters`)."""
+    p = run_parameters(scenario, controller, overrides)
     out = [InstanceSpec("hpu", "HydraulicPowerUnit", p["hpu"])]
     out += [InstanceSpec(d, "ValveCylinder", p[d]) for d in CYLINDERS]
     out += [InstanceSpec("arm", "BackhoeMechanics", p["arm"]),
@@ -98,5 +219,6 @@ def runs() -> list[tuple[str, str]]:
     return [(s, c) for s in SCENARIO_NAMES for c in LAW_NAMES]
 
 
-__all__ = ["COUPLING_ORDER", "DEFAULT_RUN", "STEP_SIZE", "SYSTEM_NAME", "connections",
-           "instances", "run_parameters", "runs", "variant_name"]
+__all__ = ["COUPLING_ORDER", "DEFAULT_RUN", "GROUPS", "INSTANCES", "POSTURE", "SETTINGS",
+           "STEP_SIZE", "SYSTEM_NAME", "builder_args", "check_overrides", "connections",
+           "expand_groups", "instances", "run_parameters", "runs", "variant_name"]

@@ -1,7 +1,9 @@
 """Controller FMU: the rig's 1 kHz PLC (components.controllers).
 
 Parameter ``law``: ``p``, ``vff-pi-hp`` or ``3smc``; ``scenario`` selects the gains the thesis
-used (the PI gains +20 % in ``acceleration``, Chapter 8; :func:`law_params`). The dipper tracks
+used (the PI gains +20 % in ``acceleration``, Chapter 8); the settings of
+:data:`components.parameters.settings.CONTROL_SETTINGS` (sampling, sensor resolution, gain
+factors, the readings of the 3SMC law) are parameters of the same names. The dipper tracks
 ``x_ref``; boom, extender and bucket are held at their strokes at initialisation.
 
 Timing (a sampled-data controller): the PLC samples at every multiple of ``sample_time``.
@@ -23,9 +25,9 @@ from pythonfmu import Fmi2Causality as C
 from pythonfmu import Fmi2Variability as V
 
 from components.controllers import make_controller
-from components.parameters.control import CommonControlParams, law_params
 from components.parameters.hydraulics import drive_params
 from components.parameters.names import CYLINDERS, LAW_NAMES, SCENARIO_NAMES
+from components.parameters.settings import CONTROL_SETTINGS, control_from_settings
 
 from .backhoe_fmu_base import BackhoeSlave, choice
 
@@ -48,7 +50,6 @@ class Controller(BackhoeSlave):
         super().__init__(**kwargs)
         self.law = "vff-pi-hp"
         self.scenario = "progressive"
-        self.sample_time = CommonControlParams().sample_time
         self.x_ref = 0.5
         self.v_ref = 0.0
         self.x_boom = self.x_dipper = self.x_extender = self.x_bucket = 0.0
@@ -60,7 +61,7 @@ class Controller(BackhoeSlave):
         self._next = 0
         self.add_string_parameter("law", "control law: " + ", ".join(LAW_NAMES))
         self.add_string_parameter("scenario", "gain set: " + ", ".join(SCENARIO_NAMES))
-        self.add_real("sample_time", C.parameter, "s", "PLC sample time", limits=(1e-6, 1.0))
+        self.add_settings(CONTROL_SETTINGS)
         self.add_real("x_ref", C.input, "m", "dipper reference stroke",
                       limits=(0.0, _STROKE["dipper"]), clamp=_TOL)
         self.add_real("v_ref", C.input, "m/s", "dipper reference velocity")
@@ -86,7 +87,7 @@ class Controller(BackhoeSlave):
     def initialize(self) -> None:
         law = choice("law", self.law, LAW_NAMES)
         scenario = choice("scenario", self.scenario, SCENARIO_NAMES)
-        params = law_params(law, scenario, sample_time=self.sample_time)
+        params = control_from_settings(law, scenario, **self.settings(CONTROL_SETTINGS))
         x0 = [float(self.x_boom), float(self.x_dipper), float(self.x_extender),
               float(self.x_bucket)]
         self.model = make_controller(law, params, x_hold=x0)

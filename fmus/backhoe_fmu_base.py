@@ -42,7 +42,7 @@ from operator import attrgetter
 from typing import Any, ClassVar
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real, String
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
@@ -68,6 +68,9 @@ UNITS: dict[str, dict[str, float]] = {
     "1/Pa": {"kg": -1, "m": 1, "s": 2},
     "1/(Pa.s)": {"kg": -1, "m": 1, "s": 1},
     "m3/(Pa.s)": {"kg": -1, "m": 4, "s": 1},
+    "kg": {"kg": 1},
+    "kg/m": {"kg": 1, "m": -1},
+    "N.s/m": {"kg": 1, "s": -1},
 }
 
 
@@ -239,11 +242,37 @@ class BackhoeSlave(Fmi2Slave):
         self._init_stale = True
         super().set_string(vrs, values)
 
+    def set_integer(self, vrs, values):
+        self._init_stale = True
+        super().set_integer(vrs, values)
+
     def add_string_parameter(self, name: str, description: str) -> None:
         """Register the string attribute ``name`` as a fixed parameter."""
         self.register_variable(String(name, causality=Fmi2Causality.parameter,
                                       variability=Fmi2Variability.fixed,
                                       description=description))
+
+    def add_settings(self, table) -> None:
+        """Declare every setting of ``table`` (``name -> Setting``,
+        :mod:`components.parameters.settings`) as a fixed parameter of the same name, type,
+        unit and range, its default as start value."""
+        for s in table.values():
+            setattr(self, s.name, s.default)
+            if s.kind == "String":
+                self.add_string_parameter(s.name, f"{s.description}; one of "
+                                          f"{', '.join(s.choices)}")
+            elif s.kind == "Integer":
+                self.register_variable(Integer(s.name, causality=Fmi2Causality.parameter,
+                                               variability=Fmi2Variability.fixed,
+                                               description=s.description))
+            else:
+                low = 0.0 if s.low is None and s.positive else s.low
+                self.add_real(s.name, Fmi2Causality.parameter, s.unit or "1", s.description,
+                              limits=(low, s.high))
+
+    def settings(self, table) -> dict[str, Any]:
+        """The present values of the settings of ``table``, by name."""
+        return {name: getattr(self, name) for name in table}
 
     # ------------------------------------------------------------------ modelDescription
     def to_xml(self, model_options: dict[str, str] = dict()) -> Element:  # noqa: B006

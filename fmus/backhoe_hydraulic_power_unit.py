@@ -13,13 +13,12 @@ from pythonfmu import Fmi2Variability as V
 
 from components.errors import ParameterError
 from components.parameters.hydraulics import PowerUnitParams
+from components.parameters.settings import POWER_UNIT_SETTINGS, power_unit_from_settings
 from components.power_unit import PowerUnit
 
 from .backhoe_fmu_base import BackhoeSlave
 
 _LOADS = ("q_boom", "q_dipper", "q_extender", "q_bucket")
-_PARAMS = ("v_control", "c_leak", "k_p", "k_i", "f_swash", "zeta_swash", "displacement",
-           "speed", "p_relief")
 
 
 class HydraulicPowerUnit(BackhoeSlave):
@@ -33,45 +32,17 @@ class HydraulicPowerUnit(BackhoeSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         d = PowerUnitParams()
-        self.p_cmd = d.p_cmd
-        self.v_control = d.v_control
-        self.c_leak = d.c_leak
-        self.k_p = d.k_p
-        self.k_i = d.k_i
-        self.f_swash = d.f_swash
-        self.zeta_swash = d.zeta_swash
-        self.displacement = d.displacement
-        self.speed = d.speed
-        self.p_relief = d.p_relief
         self.h_max = 0.25e-3
         self.q_boom = self.q_dipper = self.q_extender = self.q_bucket = 0.0
         self.p_s = d.p_cmd
         self.q_pump = 0.0
         self.swash = 0.0
         self.model: PowerUnit | None = None
-        self.add_real("p_cmd", C.parameter, "Pa", "pressure command of the compensator (eq. 2.49)",
-                      variability=V.tunable, limits=(0.0, d.p_ceiling), nominal=200e5)
-        self.add_real("v_control", C.parameter, "m3",
-                      "control volume between pump and valves (Table 3.5)", limits=(0.0, None))
-        self.add_real("c_leak", C.parameter, "m3/(Pa.s)",
-                      "leakage coefficient of the control volume (reading of Table 3.5)",
-                      limits=(0.0, None))
-        self.add_real("k_p", C.parameter, "1/Pa",
-                      "proportional gain of the pressure compensator (eq. 2.49 reading)")
-        self.add_real("k_i", C.parameter, "1/(Pa.s)",
-                      "integral gain of the pressure compensator (stroking-piston integration)")
-        self.add_real("f_swash", C.parameter, "Hz",
-                      "swash-plate eigenfrequency (eq. 2.50, reading of Table 3.5)",
-                      limits=(0.0, None))
-        self.add_real("zeta_swash", C.parameter, "1",
-                      "swash-plate damping ratio (eq. 2.50, reading of Table 3.5)",
-                      limits=(0.0, None))
-        self.add_real("displacement", C.parameter, "m3/rev",
-                      "pump displacement per revolution (eq. 2.47)", limits=(0.0, None))
-        self.add_real("speed", C.parameter, "rev/min", "motor speed (eq. 2.47)",
-                      limits=(0.0, None))
-        self.add_real("p_relief", C.parameter, "Pa", "main relief valve cracking pressure",
-                      limits=(0.0, d.p_ceiling))
+        cmd = POWER_UNIT_SETTINGS["p_cmd"]
+        self.p_cmd = cmd.default
+        self.add_real("p_cmd", C.parameter, cmd.unit, cmd.description, variability=V.tunable,
+                      limits=(cmd.low, cmd.high), nominal=200e5)
+        self.add_settings({n: s for n, s in POWER_UNIT_SETTINGS.items() if n != "p_cmd"})
         self.add_real("h_max", C.parameter, "s", "longest internal sub-step",
                       limits=(1e-7, 1.0))
         for name, what in (("q_boom", "boom"), ("q_dipper", "dipper"),
@@ -86,8 +57,7 @@ class HydraulicPowerUnit(BackhoeSlave):
                       limits=(0.0, 1.0))
 
     def _params(self) -> PowerUnitParams:
-        return PowerUnitParams().replace(p_cmd=self.p_cmd,
-                                         **{n: getattr(self, n) for n in _PARAMS})
+        return power_unit_from_settings(**self.settings(POWER_UNIT_SETTINGS))
 
     def _q_load(self) -> float:
         return self.q_boom + self.q_dipper + self.q_extender + self.q_bucket

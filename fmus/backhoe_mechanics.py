@@ -1,5 +1,9 @@
 """BackhoeMechanics FMU: the 4-DOF CASE 580 arm in cylinder space (components.mechanics).
 
+Parameters: the initial strokes ``x0_*``, the sub-step and the settings of
+:data:`components.parameters.settings.ARM_SETTINGS` (friction ``b_/fc_/fs_/c1_<cylinder>`` of
+eq. 7.39 and link masses ``mass_<cylinder>``, Tables C.4-C.7).
+
 Inputs: the four cylinder forces and the external force on the tool point. Outputs: strokes and
 stroke velocities, joint coordinates, tool point position and velocity, and ``f_hold_*``: the
 cylinder forces that would hold the arm at rest at its present posture under the present tool
@@ -26,6 +30,7 @@ from pythonfmu import Fmi2Causality as C
 
 from components.mechanics import Arm
 from components.parameters.mechanics import ArmParams, IntegrationParams
+from components.parameters.settings import ARM_SETTINGS, arm_from_settings
 
 from .backhoe_fmu_base import BackhoeSlave
 
@@ -72,6 +77,7 @@ class BackhoeMechanics(BackhoeSlave):
                       limits=k)
         self.add_real("max_substep", C.parameter, "s", "longest internal sub-step",
                       limits=(1e-6, 0.01))
+        self.add_settings(ARM_SETTINGS)
         for name, what in (("f_boom", "boom"), ("f_dipper", "dipper"),
                            ("f_extender", "extender"), ("f_bucket", "bucket")):
             self.add_real(name, C.input, "N", f"{what} cylinder force on the mechanism, "
@@ -105,7 +111,7 @@ class BackhoeMechanics(BackhoeSlave):
                                    if v.name in _HOLD)
 
     def initialize(self) -> None:
-        params = ArmParams().replace(integration=IntegrationParams(max_substep=self.max_substep))
+        params = arm_from_settings(self.max_substep, **self.settings(ARM_SETTINGS))
         x0 = (self.x0_boom, self.x0_dipper, self.x0_extender, self.x0_bucket)
         self.model = Arm(params, x0=x0)
         self._publish()

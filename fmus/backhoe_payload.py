@@ -1,8 +1,9 @@
 """Payload FMU: the external load on the tool point (components.loads).
 
 Parameter ``kind``: ``none``, ``chain`` (progressive load, section 5.1.2) or ``pallet`` (abrupt
-disturbance, section 5.1.3). The force depends directly on the tool position (chain) and on the
-tool position and velocity (pallet leash), so it is computed whenever it is read; the pallet's
+disturbance, section 5.1.3); ``chain_density`` and ``pallet_mass`` set their masses. The
+force depends directly on the tool position (chain) and on the tool position and velocity
+(pallet leash), so it is computed whenever it is read; the pallet's
 own dynamics advance in ``doStep`` with the tool moving at its input velocity over the step.
 ``f_mean_*`` is the mean force over the last step (the impulse the mechanism receives over the
 step, divided by the step): the quantity a master should hold on the mechanics' input.
@@ -13,6 +14,7 @@ from __future__ import annotations
 from pythonfmu import Fmi2Causality as C
 
 from components.loads import LOAD_KINDS, make_load
+from components.parameters.settings import LOAD_SETTINGS, load_params_from_settings
 
 from .backhoe_fmu_base import BackhoeSlave, choice
 
@@ -37,6 +39,7 @@ class Payload(BackhoeSlave):
         self.f_mean_y = 0.0
         self.model = None
         self.add_string_parameter("kind", "load: " + ", ".join(LOAD_KINDS))
+        self.add_settings(LOAD_SETTINGS)
         self.add_real("tool_x", C.input, "m", "tool point x in the base frame")
         self.add_real("tool_y", C.input, "m", "tool point y in the base frame")
         self.add_real("tool_vx", C.input, "m/s", "tool point velocity x")
@@ -64,7 +67,8 @@ class Payload(BackhoeSlave):
 
     def initialize(self) -> None:
         choice("kind", self.kind, LOAD_KINDS)
-        self.model = make_load(self.kind)
+        self.model = make_load(self.kind, load_params_from_settings(
+            self.kind, **self.settings(LOAD_SETTINGS)))
         self.f_x, self.f_y = self._force()
         self.f_mean_x, self.f_mean_y = self.f_x, self.f_y
 

@@ -1,7 +1,9 @@
 """ValveCylinder FMU: one proportional valve + asymmetric cylinder drive (components.drive).
 
 One FMU type for the four drives: the parameter ``drive`` (boom, dipper, extender, bucket)
-selects the thesis parameter set (Tables 3.1-3.4, A.1, Appendix B).
+selects the thesis parameter set (Tables 3.1-3.4, A.1, Appendix B); the settings of
+:data:`components.parameters.settings.DRIVE_SETTINGS` (command delay, flow-gain, air-content
+and leakage factors, oil bulk modulus) are parameters of the same names.
 
 Step: ``doStep(t, H)`` advances the drive with the inputs held, in ``ceil(H / h_max)`` equal
 internal sub-steps (default ``h_max`` = 0.25 ms: four per 1 ms step); any ``H > 0`` works.
@@ -21,6 +23,7 @@ from pythonfmu import Fmi2Causality as C
 from components.drive import ValveCylinder as Drive
 from components.parameters.hydraulics import drive_params
 from components.parameters.names import CYLINDERS
+from components.parameters.settings import DRIVE_SETTINGS, drive_from_settings
 
 from .backhoe_fmu_base import BackhoeSlave, choice
 
@@ -50,7 +53,6 @@ class ValveCylinder(BackhoeSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.drive = "dipper"
-        self.command_delay = 0.0
         self.h_max = 0.25e-3
         self.u = 0.0
         self.p_s = 200e5
@@ -65,9 +67,7 @@ class ValveCylinder(BackhoeSlave):
         self.x_v = 0.0
         self.model: Drive | None = None
         self.add_string_parameter("drive", "thesis drive: boom, dipper, extender or bucket")
-        self.add_real("command_delay", C.parameter, "s",
-                      "extra command delay (section 3.2 verification: 34-40 ms; 0 in control)",
-                      limits=(0.0, None))
+        self.add_settings(DRIVE_SETTINGS)
         self.add_real("h_max", C.parameter, "s", "longest internal sub-step",
                       limits=(1e-7, 1.0))
         self.add_real("u", C.input, "%", "valve command, +100 % = full P->A, B->T (extend)",
@@ -96,7 +96,7 @@ class ValveCylinder(BackhoeSlave):
 
     def initialize(self) -> None:
         choice("drive", self.drive, CYLINDERS)
-        params = drive_params(self.drive, command_delay=self.command_delay)
+        params = drive_from_settings(self.drive, **self.settings(DRIVE_SETTINGS))
         self.set_input_range("x", 0.0, params.cylinder.stroke)
         self.check_inputs(self.time)
         self.model = Drive(params, h_max=self.h_max)

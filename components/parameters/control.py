@@ -101,6 +101,14 @@ class VffPiHpParams(CommonControlParams):
         return base.replace(kp=base.kp * scale, ki=base.ki * scale, **changes)
 
 
+LAMBDA_PLACEMENTS = ("e", "de", "dde")
+"""Where the 3SMC weight lambda may sit: on sgn(e) (eq. 7.30 with gamma = 1, the reading the
+derivation supports), on sgn(de/dt) or on sgn(d2e/dt2)."""
+SMC_FILTER_READINGS = ("signs", "law")
+"""What the reduced-sampling filter of section 7.3.3 decimates: only the signs of the error's
+derivatives (``signs``), or the whole law (``law``)."""
+
+
 @dataclass(frozen=True)
 class SmcParams(CommonControlParams):
     """Third-order sliding mode controller on the command derivative (eqs. 7.47, 8.1).
@@ -108,17 +116,29 @@ class SmcParams(CommonControlParams):
     ``du/dt = -alpha |e|^k (lam sgn(e) + sgn(de) + sgn(dde))`` with ``e = x_meas - x_ref``;
     the signs of de, dde come from the reduced-sampling average filter of length ``n_filter``
     (section 7.3.3, eqs. 7.53/7.54).
+
+    Two readings are selectable (docs/model-notes.md, "Readings"): ``lambda_on`` is the sign
+    that ``lam`` weighs (``e``, the reading of eqs. 7.5/7.6/7.30 with gamma = 1; ``de`` or
+    ``dde``), and ``filter`` is what the filter decimates: the signs of the derivatives only
+    (``signs``), or the whole law, which then integrates ``n_filter`` samples' worth of
+    ``du/dt`` every ``n_filter`` samples and holds the command in between (``law``).
     """
 
     alpha: float = param(20000.0, "%/(s m^k)", "Chapter 8 (text after eq. 8.1)", ge=0.0)
     lam: float = param(0.5, "-", "Chapter 8 (text after eq. 8.1)", ge=0.0)
     k: float = param(1.0, "-", "eq. 8.1 (0 < k <= 1), Chapter 8 (k = 1)", gt=0.0, le=1.0)
     n_filter: int = param(8, "samples", "section 7.3.3 (n = 8 worked on the rig)", ge=1.0)
+    lambda_on: str = "e"
+    filter: str = "signs"
 
     def _check_consistency(self) -> None:
         if isinstance(self.n_filter, bool) or int(self.n_filter) != self.n_filter:
             raise ParameterError(
                 f"SmcParams.n_filter = {self.n_filter!r} samples is invalid: must be an integer")
+        for name, known in (("lambda_on", LAMBDA_PLACEMENTS), ("filter", SMC_FILTER_READINGS)):
+            if getattr(self, name) not in known:
+                raise ParameterError(f"SmcParams.{name} = {getattr(self, name)!r} is invalid: "
+                                     f"expected one of {', '.join(known)}")
 
 
 @dataclass(frozen=True)
@@ -224,10 +244,12 @@ def law_params(law: str, scenario: str = "progressive", **changes) -> CommonCont
 __all__ = [
     "ACCELERATION_DESIGN",
     "DIPPER_AREA_RATIO",
+    "LAMBDA_PLACEMENTS",
     "LAW_NAMES",
     "PROFILE_DESIGNS",
     "PROGRESSIVE_DESIGN",
     "SCENARIO_NAMES",
+    "SMC_FILTER_READINGS",
     "VFF_PI_HP_GAIN_SCALE",
     "CommonControlParams",
     "PParams",
