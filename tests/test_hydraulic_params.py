@@ -4,6 +4,7 @@ import math
 
 import pytest
 
+from components.drive import ValveCylinder
 from components.errors import ParameterError
 from components.parameters.hydraulics import (
     CYLINDERS,
@@ -55,8 +56,14 @@ def test_worst_case_volumes_of_eq_6_9():
 
 
 def test_verification_set_adds_section_3_2_delays():
-    assert verification_drive_params("dipper").valve.command_delay == 0.034
-    assert drive_params("dipper").valve.command_delay == 0.0
+    # section 3.2: 35 ms (4WRKE, boom), 34 ms (4WRTE), 40 ms (4WREE10), 37 ms (4WREE6)
+    printed = {"boom": 0.035, "dipper": 0.034, "extender": 0.040, "bucket": 0.037}
+    for name, delay in printed.items():
+        assert verification_drive_params(name).valve.command_delay == delay
+        assert drive_params(name).valve.command_delay == 0.0
+    # the boom's delay is added in front of its valve model, whose own 8 ms dead time stays
+    boom = ValveCylinder(verification_drive_params("boom"))
+    assert boom.delay == pytest.approx(0.035 + 0.008)
 
 
 @pytest.mark.parametrize(
