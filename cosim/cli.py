@@ -126,6 +126,17 @@ def _parser() -> argparse.ArgumentParser:
                    help="alternating runs of the co-simulation and the floor (best counts)")
     b.add_argument("--no-libcosim", action="store_true", help="skip the libcosim run")
     b.add_argument("--no-reference", action="store_true", help="skip the reference run")
+
+    v = sub.add_parser("verify", help="open-loop valve step tests of section 3.2 beside the "
+                                      "thesis' Figures 3.8-3.13")
+    v.add_argument("--out", type=Path, default=Path("verification"),
+                   help="folder for the table (verification.csv, .md), the time series and "
+                        "the figures (default: %(default)s)")
+    v.add_argument("--test", action="append", choices=CYLINDERS,
+                   help="step test by the stepped cylinder (repeat for several; default: all)")
+    v.add_argument("--duration", type=float, default=None,
+                   help="simulated time of each test in s, the step at 0.5 s (default: the "
+                        "length of the thesis figure's time axis)")
     return p
 
 
@@ -189,6 +200,10 @@ def main(argv: list[str] | None = None) -> int:
         print(format_bench(doc))
         print(f"\nwritten {(args.out / 'bench.json').resolve()}")
         return 0
+    if args.command == "verify":
+        from .verify import verify_command
+
+        return verify_command(args)
     options = {}
     if args.engine == "cosim":
         replace = {}
