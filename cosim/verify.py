@@ -329,7 +329,12 @@ class StepRecord:
     q_pump: np.ndarray
     q_supply: np.ndarray
     tool_y: np.ndarray
-    drives: list[ValveCylinder] = field(repr=False, default_factory=list)
+    rig: OpenLoopRig = field(repr=False)
+
+    @property
+    def drives(self) -> list[ValveCylinder]:
+        """The rig's drives after the run (their parameters, orifice models and areas)."""
+        return self.rig.drives
 
     def columns(self) -> dict[str, np.ndarray]:
         cols = {"t": self.t, "command": self.command}
@@ -378,7 +383,7 @@ def run_step_test(test: StepTest, duration: float | None = None) -> StepRecord:
         put(k + 1)
     blk = [states[:, 4 + 4 * j: 8 + 4 * j] for j in range(5)]
     return StepRecord(test, np.arange(n + 1) * rig.h, cmd, u, *blk, states[:, 0], states[:, 1],
-                      states[:, 2], states[:, 3], rig.drives)
+                      states[:, 2], states[:, 3], rig)
 
 
 # ---------------------------------------------------------------------------- measuring
@@ -413,15 +418,15 @@ def measure(rec: StepRecord) -> dict:
     k0 = int(round(test.t_step / (t[1] - t[0])))
     t0 = t[k0]
     x = rec.x[:, i]
-    upper = ArmParams().stop_upper[i]
-    near = (t > t0) & ((x < END_STOP_CLEARANCE) | (x > upper - END_STOP_CLEARANCE))
-    hits = np.flatnonzero(near)
-    if hits.size and test.command < 0 and x[k0] < END_STOP_CLEARANCE:
-        hits = hits[x[hits] > END_STOP_CLEARANCE]   # started on the stop it moves away from
+    # the end stop the piston moves towards
+    if test.command > 0:
+        near = x > rec.rig.arm.params.stop_upper[i] - END_STOP_CLEARANCE
+    else:
+        near = x < rec.rig.arm.params.end_stops.lower + END_STOP_CLEARANCE
+    hits = np.flatnonzero(near & (t > t0))
     t_stop = float(t[hits[0]]) if hits.size else None
     t1 = t_stop if t_stop is not None else float(t[-1])
     win = (t >= t0 + 0.5 * (t1 - t0)) & (t <= t1)
-
     free = t <= t1
 
     def signal(y, band) -> Signal:
@@ -433,12 +438,12 @@ def measure(rec: StepRecord) -> dict:
     v_level = float(np.mean(v[win]))
     drive = rec.drives[i]
     db = drive.params.valve.dead_band
-    ka = kb = 0.0
+    q_a = q_b = 0.0             # the valve's port flows at the recorded spool and pressures
     for k in np.flatnonzero(win):
         qa, qb = drive.orifice.flows(opening(float(rec.x_v[k, i]), db), float(rec.p_s[k]),
                                      float(rec.p_a[k, i]), float(rec.p_b[k, i]))
-        ka += qa
-        kb += qb
+        q_a += qa
+        q_b += qb
     nw = int(np.count_nonzero(win))
     ground = PalletParams().ground_y
     below = np.flatnonzero(rec.tool_y < ground)
@@ -450,15 +455,15 @@ def measure(rec: StepRecord) -> dict:
         "p_s": signal(rec.p_s, SETTLE_BAND_PRESSURE),
         "x": Signal(float(x[k0]), float(np.min(x[free])), float(np.max(x[free])), v_level,
                     _settling(t, v, v_level, SETTLE_BAND_VELOCITY * abs(v_level), t0, t1)),
-        "v_valve_a": ka / nw / drive.area_a,        # piston speed the valve's A flow allows
-        "v_valve_b": -kb / nw / drive.area_b,       # ... and its B flow
+        "v_valve_a": q_a / nw / drive.area_a,       # piston speed the valve's A flow allows
+        "v_valve_b": -q_b / nw / drive.area_b,      # ... and its B flow
         "t_end_stop": t_stop,
         "held_drift": {CYLINDERS[j]: float(d) for j, d in zip(held, drift, strict=True)},
         "tool_clearance": float(np.min(rec.tool_y) - ground),
         "t_ground": float(t[below[0]]) if below.size else None,
         "x_ground": float(x[below[0]]) if below.size else None,
         "q_pump_max": float(np.max(rec.q_pump)),
-        "q_pump_limit": PowerUnitParams().q_max,
+        "q_pump_limit": rec.rig.hpu.q_max,
     }
 
 
