@@ -248,10 +248,10 @@ VERIFICATION_COMMAND_DELAYS = {"boom": 0.035, "dipper": 0.034, "extender": 0.040
 Each is added to the control signal *in front of* the valve model, so the boom's 35 ms comes on
 top of the 8 ms dead time inside the 4WRKE model (eq. B.8, :data:`SPOOL_4WRKE`): 43 ms in all.
 Section 3.2 adds every delay to a model that already has the datasheet spool dynamics of
-Appendix B and attributes it to what that model misses; the four values (34-40 ms) are alike
-for four valves of different types and makers' data, which points to one cause in the rig's
-signal chain rather than in one valve (docs/model-notes.md, section 3.2). Not used in the
-control scenarios, where the designed loops of Chapter 6 would be unstable with them."""
+Appendix B and attributes it to what that model misses; and the four values (34-40 ms) are
+alike although only the 4WRKE model has a dead time of its own, so whatever their cause, it is
+not that dead time (docs/model-notes.md, section 3.2). Not used in the control scenarios,
+where the designed loops of Chapter 6 would be unstable with them."""
 
 
 def drive_params(name: str, **valve_changes) -> DriveParams:
