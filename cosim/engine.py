@@ -110,7 +110,8 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
               ssp: str | Path | None = None, replace: dict[str, str] | None = None,
               coupling: str = "gauss-seidel", step_size: float = 1e-3,
               events=(), order=None, recorder=None, should_stop=None, probe=None,
-              workdir: str | Path | None = None, parameters: dict | None = None) -> RunResult:
+              workdir: str | Path | None = None, parameters: dict | None = None,
+              cache: str | Path | None = None) -> RunResult:
     """Run one scenario x controller through the FMUs.
 
     A bad system or option raises (:class:`~cosim.ssp.SystemDescriptionError`, ``ValueError``)
@@ -126,7 +127,9 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
     (default: a temporary folder, removed at the end). ``parameters`` (``{instance or group:
     {name: value}}``, :mod:`cosim.parameters`) change the FMUs' parameters over the run's;
     they are checked before the run (:func:`cosim.system.check_overrides`, and against the
-    FMUs' declared types and ranges).
+    FMUs' declared types and ranges). With ``cache`` (a folder that outlives the run), the
+    system and its FMUs are unpacked there once per process and reused by the next runs of
+    the same system file (:func:`prepared_system`).
     """
     wall0 = time.perf_counter()
     sc = get_scenario(scenario)
@@ -136,10 +139,15 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
     if workdir is None:
         workdir = tmp = Path(tempfile.mkdtemp(prefix="backhoe_run_"))
     try:
-        system = read_system(ensure_built(Path(ssp) if ssp else None), Path(workdir) / "system")
-        for inst, path in (replace or {}).items():
-            system = replace_fmu(system, inst, path)
-        fmus = check_system(system)
+        ssp_path = ensure_built(Path(ssp) if ssp else None)
+        if cache is not None:
+            system, fmus, unpacked, fmu_dir = prepared_system(ssp_path, replace, cache)
+        else:
+            system = read_system(ssp_path, Path(workdir) / "system")
+            for inst, path in (replace or {}).items():
+                system = replace_fmu(system, inst, path)
+            fmus = check_system(system)
+            unpacked, fmu_dir = None, Path(workdir) / "fmus"
         missing = [f"{inst}.{v}" for inst, names in RECORDED.items() for v in names
                    if v not in fmus[inst].variables]
         if missing:
@@ -150,9 +158,9 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
             scenario, controller, "cosim", n + 1)
         ex = Execution(system, fmus, step_size=step_size, coupling=coupling, order=order,
                        parameters=run_parameters(scenario, controller, overrides),
-                       outputs=RECORDED,
-                       workdir=Path(workdir) / "fmus")
+                       outputs=RECORDED, workdir=fmu_dir, unpacked=unpacked)
         ex.probe = probe
+        Path(workdir).mkdir(parents=True, exist_ok=True)
         (Path(workdir) / "order.json").write_text(json.dumps(ex.order))  # names the probe's index
         rec = Recorder(result)
         ex.manipulators.append(rec.before)
@@ -160,7 +168,11 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
         ex.observers.append(rec.after)
         error = None
         try:
+            if should_stop is not None and should_stop():
+                raise _Stopped
             ex.setup()
+            if should_stop is not None and should_stop():
+                raise _Stopped
             ex.initialize()
             for _ in range(n):
                 if should_stop is not None and should_stop():
@@ -169,6 +181,8 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
                 ex.do_step()
             else:
                 rec.final(ex)
+        except _Stopped:
+            error = f"cosim {scenario}/{controller}: interrupted at t = 0 s, before the start"
         except CosimError as exc:
             error = f"cosim {scenario}/{controller}: {exc}"
             result.truncate(rec.k)
@@ -183,6 +197,36 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+class _Stopped(Exception):
+    """Asked to stop before the first step."""
+
+
+_PREPARED: dict[tuple, tuple] = {}
+
+
+def prepared_system(ssp: Path, replace: dict | None, cache: str | Path):
+    """The system of ``ssp`` (with ``replace``), checked, and its FMUs unpacked under
+    ``cache``: done once per process and system file (same path, size and modification time,
+    same replacements), then reused. Returns ``(system, fmus, unpacked, fmu_dir)``."""
+    def stamp(p) -> tuple:
+        st = Path(p).stat()
+        return (str(Path(p).resolve()), st.st_size, st.st_mtime_ns)
+
+    key = (stamp(ssp), tuple(sorted((i, stamp(p)) for i, p in (replace or {}).items())),
+           str(Path(cache).resolve()))
+    hit = _PREPARED.get(key)
+    if hit is not None and all(Path(d).is_dir() for d in hit[2].values()):
+        return hit
+    folder = Path(cache) / f"system-{len(_PREPARED)}"
+    system = read_system(ssp, folder / "ssp")
+    for inst, path in (replace or {}).items():
+        system = replace_fmu(system, inst, path)
+    fmus = check_system(system)
+    entry = (system, fmus, {}, folder / "fmus")
+    _PREPARED[key] = entry
+    return entry
 
 
 def check_duration(duration, step_size: float = 1e-3) -> float:

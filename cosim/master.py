@@ -105,6 +105,8 @@ class Execution:
     outputs : extra output variables to read every step ``{instance: [names]}`` (for observers)
     max_init_passes : passes of the initial propagation before it counts as not converging
     workdir : folder to unpack the FMUs into (default: a temporary folder, removed at the end)
+    unpacked : ``{FMU file: folder}`` of FMUs already unpacked (reused, and the mapping is
+               completed with the ones unpacked here)
     """
 
     COUPLINGS = ("gauss-seidel", "jacobi")
@@ -113,7 +115,7 @@ class Execution:
                  coupling: str = "gauss-seidel", order: Sequence[str] | None = None,
                  parameters: dict | None = None, outputs: dict | None = None,
                  start_time: float = 0.0, max_init_passes: int = 200,
-                 workdir: str | Path | None = None):
+                 workdir: str | Path | None = None, unpacked: dict[str, Path] | None = None):
         if coupling not in self.COUPLINGS:
             raise ValueError(f"coupling must be one of {', '.join(self.COUPLINGS)}, "
                              f"got {coupling!r}")
@@ -144,7 +146,9 @@ class Execution:
         self.observers: list[Callable[[Execution], None]] = []
         self.manipulators: list[Callable[[Execution, float], None]] = []
         self.init_passes = 0
-        self.unpacked: dict[str, Path] = {}   # FMU file -> folder it was extracted to
+        #: FMU file -> folder it was extracted to; a caller may pass FMUs it has extracted
+        #: already (and keeps them), the execution adds the others
+        self.unpacked: dict[str, Path] = unpacked if unpacked is not None else {}
         self._workdir = Path(workdir) if workdir is not None else None
         self._own_workdir: Path | None = None
         #: optional :class:`cosim.results.Probe`: the index of the instance being called is

@@ -18,6 +18,10 @@ import numpy as np  # noqa: E402
 from .results import RunResult  # noqa: E402
 
 CONTROLLER_LABELS = {"p": "P", "vff-pi-hp": "VFF-PI-HP", "3smc": "3SMC"}
+#: legends beside the panels: nothing is hidden, and no search for the emptiest corner over
+#: every data point (``loc="best"`` took a quarter of the plot's time)
+_LEGEND = {"loc": "center left", "bbox_to_anchor": (1.01, 0.5), "fontsize": 8,
+           "frameon": False}
 
 
 def save_figure(fig, path) -> Path:
@@ -38,7 +42,7 @@ def plot_run(result: RunResult, path: Path, title: str | None = None) -> Path:
     t = d["t"]
     has_load = bool(np.any(np.abs(d["f_tool"]) > 0.0))
     n = 5 if has_load else 4
-    fig, axes = plt.subplots(n, 1, figsize=(8.0, 2.0 * n + 0.6), sharex=True)
+    fig, axes = plt.subplots(n, 1, figsize=(9.0, 2.0 * n + 0.6), sharex=True)
     m = result.metrics() if result.n else None
     label = CONTROLLER_LABELS.get(result.controller, result.controller)
     head = title or f"{result.scenario} - {label} ({result.engine})"
@@ -52,7 +56,7 @@ def plot_run(result: RunResult, path: Path, title: str | None = None) -> Path:
     ax.plot(t, d["x_ref"], "k--", lw=1.0, label="reference")
     ax.plot(t, result.x_dipper, "b", lw=1.0, label="position")
     ax.set_ylabel("dipper stroke [m]")
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(**_LEGEND)
 
     ax = axes[1]
     ax.plot(t, result.tracking_error * 1e3, "r", lw=0.8)
@@ -62,21 +66,21 @@ def plot_run(result: RunResult, path: Path, title: str | None = None) -> Path:
     ax.plot(t, d["u"][:, 1], "b", lw=0.8, label="command u")
     ax.plot(t, d["x_v"], "g", lw=0.8, alpha=0.7, label="spool x_v")
     ax.set_ylabel("valve [%]")
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(**_LEGEND)
 
     ax = axes[3]
     ax.plot(t, d["p_a"] / 1e5, "b", lw=0.8, label="P_A")
     ax.plot(t, d["p_b"] / 1e5, "r", lw=0.8, label="P_B")
     ax.plot(t, d["p_s"] / 1e5, "k", lw=0.8, label="P_S")
     ax.set_ylabel("pressure [bar]")
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(**_LEGEND)
 
     if has_load:
         ax = axes[4]
         ax.plot(t, d["f_tool"][:, 0], "m", lw=0.8, label="F_x")
         ax.plot(t, d["f_tool"][:, 1], "c", lw=0.8, label="F_y")
         ax.set_ylabel("load force [N]")
-        ax.legend(loc="best", fontsize=8)
+        ax.legend(**_LEGEND)
     for ax in axes:
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")

@@ -1,7 +1,11 @@
 """Runs in isolated worker processes: a crash, a hang or an interrupt loses nothing computed.
 
-Every run (:class:`Job`) executes in a worker process of its own (``python -m cosim.runner
-JOB.json``), so an FMU that segfaults or hangs takes down only its own run:
+Every run (:class:`Job`) executes in a worker process, never in the runner's: ``workers``
+persistent workers (``python -m cosim.runner --serve CACHE``) take the jobs one after another,
+keeping their imports and the unpacked system file between runs
+(:func:`cosim.engine.prepared_system`). An FMU that segfaults or hangs takes down only its
+worker: the run in flight is reported as below, and the next runs get a fresh worker.
+``python -m cosim.runner JOB.json`` runs one job alone the same way.
 
 - **Streaming.** The worker writes its rows straight to ``<stem>.csv.part`` in the output
   folder (:class:`~cosim.results.StreamingResult`), so memory does not grow with the duration
@@ -84,20 +88,19 @@ def signal_name(signum: int) -> str:
 
 
 # ---------------------------------------------------------------------- the worker
-def _worker(job_file: Path) -> int:
-    """Run one job (in the worker process); writes ``result.json`` beside ``job_file``."""
+def _worker(job_file: Path, stop: dict | None = None, cache: Path | None = None) -> int:
+    """Run one job (in a worker process); writes ``result.json`` beside ``job_file``.
+
+    ``stop["signal"]`` is checked between steps (set by the signal handlers); ``cache`` is the
+    worker's folder for the unpacked system (:func:`cosim.engine.prepared_system`).
+    """
     import faulthandler
 
     spec = json.loads(job_file.read_text())
     job = Job(**spec["job"])
     run_dir = job_file.parent
-    stop = {"signal": None}
-
-    def ask_to_stop(signum, _frame):
-        stop["signal"] = signum          # checked between steps: never inside an FMU
-
-    signal.signal(signal.SIGINT, ask_to_stop)
-    signal.signal(signal.SIGTERM, ask_to_stop)
+    if stop is None:
+        stop = _stop_on_signals()
     faulthandler.enable()                # a crash prints its Python stack to the log
 
     from .campaign import simulate
@@ -112,13 +115,20 @@ def _worker(job_file: Path) -> int:
     options = dict(job.options)
     if job.engine == "cosim":
         options.update(probe=probe, workdir=run_dir / "work")
+        if cache is not None:
+            options["cache"] = cache
     try:
-        result = simulate(job.engine, job.scenario, job.controller, job.duration,
-                          recorder=rec, should_stop=lambda: stop["signal"] is not None,
-                          **options)
-        row = result.summary()
-        status = ("complete" if result.error is None
-                  else "interrupted" if stop["signal"] is not None else "failed")
+        if stop["signal"] is not None:   # asked to stop while starting up
+            rec.finish(wall_time=0.0, error=f"{job.engine} {job.scenario}/{job.controller}: "
+                                            "interrupted at t = 0 s, before the start")
+            row, status = rec.summary(), "interrupted"
+        else:
+            result = simulate(job.engine, job.scenario, job.controller, job.duration,
+                              recorder=rec, should_stop=lambda: stop["signal"] is not None,
+                              **options)
+            row = result.summary()
+            status = ("complete" if result.error is None
+                      else "interrupted" if stop["signal"] is not None else "failed")
     except Exception as exc:  # a run must report, not die: bad system, bad option
         rec.finish(wall_time=0.0, error=f"{type(exc).__name__}: {exc}")
         row = rec.summary()
@@ -144,6 +154,47 @@ def _worker(job_file: Path) -> int:
     return 0
 
 
+def _stop_on_signals() -> dict:
+    stop = {"signal": None}
+
+    def ask_to_stop(signum, _frame):
+        stop["signal"] = signum          # checked between steps: never inside an FMU
+
+    signal.signal(signal.SIGINT, ask_to_stop)
+    signal.signal(signal.SIGTERM, ask_to_stop)
+    return stop
+
+
+def _serve(cache: Path) -> int:
+    """A persistent worker: runs the job files named on stdin, one per line, one after another,
+    until stdin closes or a stop signal arrives. Each job's output goes to the ``worker.log``
+    beside its job file; the unpacked system is kept in ``cache`` for the next jobs."""
+    stop = _stop_on_signals()
+    saved = (os.dup(1), os.dup(2))
+    for line in sys.stdin:
+        job_file = Path(line.strip())
+        if not line.strip():
+            continue
+        log = os.open(job_file.parent / "worker.log", os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.dup2(log, 1)
+        os.dup2(log, 2)
+        os.environ["TMPDIR"] = str(job_file.parent)
+        tempfile.tempdir = None
+        try:
+            _worker(job_file, stop, cache)
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(log)
+        if stop["signal"] is not None:
+            break
+    return 0
+
+
 def _jsonable(o):
     import numpy as np
 
@@ -156,12 +207,19 @@ def _jsonable(o):
 @dataclass
 class _Running:
     job: Job
-    proc: subprocess.Popen
+    proc: subprocess.Popen            # the worker running it
     dir: Path
     started: float
-    log: object
     verdict: str | None = None        # timeout / interrupted, decided by the runner
     kill_at: float | None = None
+
+
+@dataclass
+class _Worker:
+    proc: subprocess.Popen
+    cache: Path
+    running: _Running | None = None
+    retiring: bool = False            # asked to stop: takes no more jobs
 
 
 class Runner:
@@ -175,7 +233,7 @@ class Runner:
     def run(self, jobs: Sequence[Job]) -> list[dict]:
         """Run ``jobs``; the rows of the finished and stopped runs in the order of ``jobs``."""
         pending = list(jobs)
-        running: list[_Running] = []
+        pool: list[_Worker] = []
         rows: dict[tuple, dict] = {}
         root = Path(tempfile.mkdtemp(prefix="backhoe_runs_"))
         previous = {}
@@ -183,31 +241,44 @@ class Runner:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 previous[sig] = signal.signal(sig, self._stop)
         try:
-            while pending or running:
-                while pending and len(running) < self.workers and self.stopped_by is None:
-                    running.append(self._start(pending.pop(0), root))
+            while pending or any(w.running for w in pool):
+                while pending and self.stopped_by is None:
+                    idle = [w for w in pool if w.running is None and not w.retiring
+                            and w.proc.poll() is None]
+                    if not idle and len([w for w in pool if not w.retiring]) >= self.workers:
+                        break
+                    w = idle[0] if idle else self._spawn(root, len(pool))
+                    if not idle:
+                        pool.append(w)
+                    w.running = self._send(w, pending.pop(0), root)
                 time.sleep(0.02)
                 now = time.monotonic()
-                for r in list(running):
-                    if r.proc.poll() is not None:
-                        running.remove(r)
+                for w in pool:
+                    r = w.running
+                    if r is None:
+                        continue
+                    dead = w.proc.poll() is not None
+                    if dead or (r.dir / "result.json").exists():
+                        w.running = None
+                        if r.verdict is not None:
+                            w.retiring = True
                         row = self._collect(r)
                         rows[r.job.key] = row
                         if self.on_result is not None:
                             self.on_result(row)
                         continue
                     if self.stopped_by is not None and r.verdict is None:
-                        self._terminate(r, "interrupted", now)
+                        self._terminate(w, "interrupted", now)
                     elif r.verdict is None and now - r.started > r.job.timeout:
-                        self._terminate(r, "timeout", now)
+                        self._terminate(w, "timeout", now)
                     elif r.kill_at is not None and now > r.kill_at:
-                        r.proc.kill()
+                        _kill(w.proc)
+                pool = [w for w in pool if w.proc.poll() is None or w.running is not None]
                 if self.stopped_by is not None:
                     pending.clear()
         finally:
-            for r in running:           # only after an exception of the runner itself
-                r.proc.kill()
-                r.proc.wait()
+            for w in pool:
+                self._retire(w)
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
             shutil.rmtree(root, ignore_errors=True)
@@ -217,28 +288,55 @@ class Runner:
         if self.stopped_by is None:
             self.stopped_by = signum
 
-    def _start(self, job: Job, root: Path) -> _Running:
+    @staticmethod
+    def _spawn(root: Path, index: int) -> _Worker:
+        cache = Path(tempfile.mkdtemp(prefix=f"worker{index}_", dir=root))
+        env = dict(os.environ, TMPDIR=str(cache))
+        log = open(cache / "serve.log", "wb")
+        proc = subprocess.Popen([sys.executable, "-m", "cosim.runner", "--serve", str(cache)],
+                                stdin=subprocess.PIPE, stdout=log, stderr=subprocess.STDOUT,
+                                env=env, start_new_session=True)
+        log.close()
+        return _Worker(proc, cache)
+
+    @staticmethod
+    def _send(w: _Worker, job: Job, root: Path) -> _Running:
         run_dir = Path(tempfile.mkdtemp(prefix=f"{job.stem}_", dir=root))
         job_file = run_dir / "job.json"
         job_file.write_text(json.dumps({"job": asdict(job)}))
-        log = open(run_dir / "worker.log", "wb")
-        env = dict(os.environ, TMPDIR=str(run_dir))
-        proc = subprocess.Popen([sys.executable, "-m", "cosim.runner", str(job_file)],
-                                stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                env=env, start_new_session=True)
-        return _Running(job, proc, run_dir, time.monotonic(), log)
+        r = _Running(job, w.proc, run_dir, time.monotonic())
+        try:
+            w.proc.stdin.write(f"{job_file}\n".encode())
+            w.proc.stdin.flush()
+        except (BrokenPipeError, OSError):
+            pass                         # the worker is gone: collected as crashed
+        return r
 
     @staticmethod
-    def _terminate(r: _Running, verdict: str, now: float) -> None:
+    def _retire(w: _Worker) -> None:
+        """Let an idle worker end (stdin closed); kill one that does not."""
+        try:
+            w.proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            w.proc.wait(timeout=GRACE if w.running is None else 0.0)
+        except subprocess.TimeoutExpired:
+            _kill(w.proc)
+            w.proc.wait()
+
+    @staticmethod
+    def _terminate(w: _Worker, verdict: str, now: float) -> None:
+        r = w.running
         r.verdict = verdict
         r.kill_at = now + GRACE
+        w.retiring = True
         try:
-            r.proc.send_signal(signal.SIGTERM)
-        except ProcessLookupError:
+            os.killpg(w.proc.pid, signal.SIGTERM)
+        except (ProcessLookupError, PermissionError):
             pass
 
     def _collect(self, r: _Running) -> dict:
-        r.log.close()
         try:
             result = r.dir / "result.json"
             if result.exists():
@@ -249,6 +347,8 @@ class Runner:
                         row["error"] = (f"stopped after the {r.job.timeout:g} s wall-time "
                                         f"limit: {row.get('error')}")
             else:
+                if r.proc.poll() is None:
+                    r.proc.wait()
                 row = self._died(r)
             log = r.dir / "worker.log"
             if row["status"] != "complete" and log.exists() and log.stat().st_size:
@@ -302,5 +402,14 @@ def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
+def _kill(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
 if __name__ == "__main__":
+    if sys.argv[1:2] == ["--serve"]:
+        raise SystemExit(_serve(Path(sys.argv[2])))
     raise SystemExit(_worker(Path(sys.argv[1])))
