@@ -35,6 +35,7 @@ from components.errors import ParameterError
 from components.parameters.control import PParams, VffPiHpParams
 from components.parameters.names import CYLINDERS
 
+from .calibrate import NOISE_P, NOISE_X
 from .campaign import ENGINES, Campaign, CampaignError, format_table
 from .scenarios import CONTROLLERS, SCENARIOS
 
@@ -193,6 +194,50 @@ def _parser() -> argparse.ArgumentParser:
                    help="simulated time of each test in s, the step at 0.5 s (default: the "
                         "length of the thesis figure's time axis)")
     parameter_options(v)
+
+    cb = sub.add_parser("calibrate", help="fit friction and mass parameters to measured step "
+                                          "responses of one link (Appendix C, differential "
+                                          "evolution on a Dask cluster)")
+    cb.add_argument("--link", choices=CYLINDERS, required=True,
+                    help="the link whose valve was stepped")
+    cb.add_argument("--data", type=Path, default=None, metavar="CSV",
+                    help="measured responses: columns t [s], command [%%], x [m] and optionally "
+                         "p_a, p_b [Pa] (or x_<link>, p_a_<link>, ... as verify writes them)")
+    cb.add_argument("--fit", action="append", default=[], metavar="INSTANCE.NAME[=LO:HI]",
+                    help="a parameter to fit, with its range (default range: eq. C.2 with "
+                         "Tables C.1-C.3); repeatable; default: the link's friction b, fc, fs, "
+                         "c1 and mass")
+    cb.add_argument("--x0", default=None, metavar="XB,XD,XE,XK",
+                    help="strokes of boom, dipper, extender, bucket at the start in m "
+                         "(default: the link's section 3.2 test posture)")
+    cb.add_argument("--out", type=Path, default=Path("calibration"),
+                    help="folder for fitted.toml, history.csv, calibration.json and the "
+                         "figures (default: %(default)s)")
+    cb.add_argument("--noise-x", type=float, default=NOISE_X, metavar="M",
+                    help="stroke noise the residuals are divided by (default: 0.1 mm "
+                         "quantisation, %(default).3g m)")
+    cb.add_argument("--noise-p", type=float, default=NOISE_P, metavar="PA",
+                    help="pressure noise the residuals are divided by (default: %(default)g Pa)")
+    cb.add_argument("--weight-pressure", type=float, default=1.0, metavar="W",
+                    help="weight of the pressures against the stroke; 0: the stroke alone, "
+                         "as eq. C.1 (default: %(default)g)")
+    cb.add_argument("--popsize", type=int, default=10,
+                    help="population per parameter (default: %(default)s)")
+    cb.add_argument("--maxiter", type=int, default=30,
+                    help="most generations (default: %(default)s)")
+    cb.add_argument("--tol", type=float, default=1e-3,
+                    help="relative convergence tolerance (default: %(default)g)")
+    cb.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    cb.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                    help="evaluate on this Dask scheduler's workers")
+    cb.add_argument("--workers", type=int, default=None,
+                    help="processes of the local Dask cluster (default: one per core; 0: "
+                         "evaluate in this process, no Dask)")
+    cb.add_argument("--synthetic", type=Path, default=None, metavar="CSV",
+                    help="instead of fitting: write step responses made by the model with the "
+                         "--set/--params values (quantised strokes, noisy pressures) to CSV")
+    cb.add_argument("--no-progress", action="store_true", help="no per-generation lines")
+    parameter_options(cb)
     return p
 
 
@@ -305,6 +350,10 @@ def main(argv: list[str] | None = None) -> int:
         print(format_bench(doc))
         print(f"\nwritten {(args.out / 'bench.json').resolve()}")
         return 0
+    if args.command == "calibrate":
+        from .calibrate import calibrate_command
+
+        return calibrate_command(args)
     if args.command == "verify":
         from .verify import verify_command
 
