@@ -316,7 +316,9 @@ def test_dipper_gravity_force_lower_bound_figure_2_11():
 
 @pytest.mark.xfail(reason="known deviation: with the Appendix A geometry and masses the dipper "
                    "leans 43 deg back past vertical at xP1 = 0.4, xP2 = 0.58 and needs "
-                   "+2.8e4 N; Figure 2.11 tops out near +1e4 N", strict=True)
+                   "+2.8e4 N; Figure 2.11 tops out near +1e4 N. No printed parameter "
+                   "reproduces the figure; at the scenario postures the dipper never leans "
+                   "back, so Table 8.1 is unaffected (docs/model-notes.md)", strict=True)
 def test_dipper_gravity_force_upper_bound_figure_2_11():
     assert _gravity_grid()[..., 1].max() <= 1.2e4
 
