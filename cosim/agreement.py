@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -54,14 +55,20 @@ def measure_spread(out: str | Path, factors=FACTORS, jobs: int | None = None,
     {"scenario/controller": {"rms": [...], "peak": [...], **spread_of(...)}}}``.
     """
     from .campaign import Campaign
+    from .runner import default_timeout
+    from .scenarios import get_scenario
 
     out = Path(out)
     folders = {}
+    longest = duration or max(get_scenario(s).duration for s in SCENARIO_NAMES)
     for f in factors:
         folder = out / f"tol-{f:g}"
         opts = {} if f == 1.0 else {"tighten": f}
+        # tighter tolerances cost up to 2x the default's wall time (measured 1.8x at 100x),
+        # more when runs share the cores: the wall-time limit grows with the factor
+        limit = default_timeout("reference", longest) * (1.0 + math.log10(f))
         Campaign("reference", list(SCENARIO_NAMES), list(LAW_NAMES), folder, jobs=jobs,
-                 duration=duration, progress=progress, options=opts).run()
+                 duration=duration, progress=progress, options=opts, timeout=limit).run()
         folders[f] = folder
     doc = {"factors": list(factors), "duration": duration, "runs": {}}
     for s in SCENARIO_NAMES:
