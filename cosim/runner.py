@@ -59,14 +59,21 @@ class Job:
     duration: float
     options: dict = field(default_factory=dict)
     timeout: float = 600.0
+    tag: str = ""
+    """Names one of several runs of the same scenario, controller and engine (a study's sample,
+    e.g. ``s0007``); empty for a campaign's runs, whose stem and key stay as they were."""
+    plot: bool = True
+    """Write ``<stem>.png`` when the run completes (a study's many runs skip it)."""
 
     @property
     def stem(self) -> str:
-        return f"{self.scenario}_{self.controller}"
+        base = f"{self.scenario}_{self.controller}"
+        return f"{base}_{self.tag}" if self.tag else base
 
     @property
-    def key(self) -> tuple[str, str, str]:
-        return (self.scenario, self.controller, self.engine)
+    def key(self) -> tuple:
+        base = (self.scenario, self.controller, self.engine)
+        return (*base, self.tag) if self.tag else base
 
     def config(self) -> dict:
         """What makes two runs the same (for resuming)."""
@@ -138,11 +145,12 @@ def _worker(job_file: Path, stop: dict | None = None, cache: Path | None = None)
         final = out / f"{job.stem}.csv"
         part.replace(final)
         row["csv"] = final.name
-        png = out / f"{job.stem}.png"
-        tmp_png = out / f"{job.stem}.png.part.png"
-        plot_run(rec.decimated, tmp_png)
-        tmp_png.replace(png)
-        row["png"] = png.name
+        if job.plot:
+            png = out / f"{job.stem}.png"
+            tmp_png = out / f"{job.stem}.png.part.png"
+            plot_run(rec.decimated, tmp_png)
+            tmp_png.replace(png)
+            row["png"] = png.name
     else:
         partial = out / f"{job.stem}.partial.csv"
         part.replace(partial)
