@@ -18,6 +18,12 @@ One run, or a subset::
     python -m cosim campaign --params my_machine.toml --out results-mine
     python -m cosim bench --out results                          # real-time factors
 
+Robustness Monte Carlo and parameter sweeps on a Dask cluster (docs/studies.md)::
+
+    python -m cosim study montecarlo --scenario progressive --samples 20 --seed 1
+    python -m cosim study sweep --set dipper.k_a_scale=0.7:1.0:4 --controller 3smc
+    python -m cosim study montecarlo --scheduler tcp://HOST:8786 --samples 200
+
 Design analyses of Chapters 4-6 (linear model, worst case, Bode/margins, QP plots, workspace),
 with the QP trajectories from an existing campaign folder or from fresh runs::
 
@@ -193,6 +199,73 @@ def _parser() -> argparse.ArgumentParser:
                    help="simulated time of each test in s, the step at 0.5 s (default: the "
                         "length of the thesis figure's time axis)")
     parameter_options(v)
+
+    st = sub.add_parser("study", help="Monte Carlo robustness studies and parameter sweeps on "
+                                      "a Dask cluster (docs/studies.md)")
+    ssub = st.add_subparsers(dest="study", required=True)
+
+    def study_common(sp):
+        sp.add_argument("--engine", choices=ENGINES, default="cosim",
+                        help="simulation engine (default: %(default)s)")
+        sp.add_argument("--scenario", action="append", choices=list(SCENARIOS),
+                        help="scenario (repeat for several; default: progressive)")
+        sp.add_argument("--controller", action="append", choices=CONTROLLERS,
+                        help="controller (repeat for several; default: all three)")
+        sp.add_argument("--duration", type=float, default=None,
+                        help="simulated time of each run in s (default: the scenario's)")
+        sp.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+        sp.add_argument("--out", type=Path, default=Path("study"),
+                        help="output folder (default: %(default)s)")
+        sp.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                        help="an existing Dask cluster (default: a local cluster of worker "
+                             "processes)")
+        sp.add_argument("--workers", type=int, default=None,
+                        help="worker processes of the local cluster (default: cores)")
+        sp.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
+                        help="wall-time limit of each run (default: from the run's length)")
+        sp.add_argument("--ssp", type=Path, default=None,
+                        help="system file for cosim (default: BackhoeSystem.ssp of the build "
+                             "folder, built when missing or stale)")
+        sp.add_argument("--build-dir", type=Path, default=None,
+                        help="build folder of the FMUs; with --scheduler it must be a shared "
+                             "path every worker reads (default: $BACKHOE_COSIM_BUILD or "
+                             "~/.cache/backhoe-cosim/build)")
+        sp.add_argument("--replace", action="append", default=[], metavar="INSTANCE=FMU",
+                        help="cosim: run INSTANCE with another FMU (repeatable)")
+        sp.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    mc = ssub.add_parser("montecarlo", help="N samples of parameter distributions, every "
+                                            "controller on the same samples")
+    study_common(mc)
+    mc.add_argument("--samples", type=int, default=20, help="samples (default: %(default)s)")
+    mc.add_argument("--dist", action="append", default=[], metavar="INSTANCE.NAME=KIND:A[:B]",
+                    help="distribution of a parameter: uniform:LOW:HIGH, normal:MEAN:SD, "
+                         "lognormal:MEDIAN:SIGMA_LN or fixed:VALUE; replaces the default of "
+                         "that parameter or adds one (repeatable)")
+    mc.add_argument("--only", action="store_true",
+                    help="vary only the --dist parameters, not the defaults")
+    parameter_options(mc)
+
+    sw = ssub.add_parser("sweep", help="full-factorial or Latin-hypercube variation of named "
+                                       "parameters")
+    study_common(sw)
+    sw.add_argument("--lhs", type=int, default=None, metavar="N",
+                    help="N Latin-hypercube points over the ranges instead of the full grid")
+    sw.add_argument("--params", action="append", default=[], type=Path, metavar="FILE.toml",
+                    help="parameter file of fixed values (repeatable)")
+    sw.add_argument("--set", action="append", default=[], dest="assignments",
+                    metavar="INSTANCE.NAME=START:STOP:N",
+                    help="a swept parameter (N points, ends included; START:STOP with "
+                         "--lhs), or INSTANCE.NAME=VALUE for a fixed one (repeatable)")
+
+    bn = ssub.add_parser("bench", help="throughput with 1 and 2 Dask workers, overhead per "
+                                       "task against a bare process pool")
+    bn.add_argument("--runs", type=int, default=6, help="runs per configuration")
+    bn.add_argument("--duration", type=float, default=1.0, help="simulated s per run")
+    bn.add_argument("--out", type=Path, default=Path("study-bench"),
+                    help="folder for study_bench.json and .md (default: %(default)s)")
+    bn.add_argument("--build-dir", type=Path, default=None,
+                    help="build folder of the FMUs (default: the default build folder)")
     return p
 
 
@@ -309,6 +382,10 @@ def main(argv: list[str] | None = None) -> int:
         from .verify import verify_command
 
         return verify_command(args)
+    if args.command == "study":
+        from .study import study_command
+
+        return study_command(args)
     parameters = _parameters(args)
     if parameters is None:
         return 2
