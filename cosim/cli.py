@@ -23,6 +23,7 @@ Robustness Monte Carlo and parameter sweeps on a Dask cluster (docs/studies.md):
     python -m cosim study montecarlo --scenario progressive --samples 20 --seed 1
     python -m cosim study sweep --set dipper.k_a_scale=0.7:1.0:4 --controller 3smc
     python -m cosim study montecarlo --scheduler tcp://HOST:8786 --samples 200
+    python -m cosim calibrate --data steps.csv --test dipper --fit arm.b_dipper=8e4:1.1e5
 
 Design analyses of Chapters 4-6 (linear model, worst case, Bode/margins, QP plots, workspace),
 with the QP trajectories from an existing campaign folder or from fresh runs::
@@ -266,6 +267,33 @@ def _parser() -> argparse.ArgumentParser:
                     help="folder for study_bench.json and .md (default: %(default)s)")
     bn.add_argument("--build-dir", type=Path, default=None,
                     help="build folder of the FMUs (default: the default build folder)")
+
+    cal = sub.add_parser("calibrate", help="fit parameters to a measured open-loop step "
+                                           "response (Appendix C), on a Dask cluster")
+    cal.add_argument("--data", type=Path, required=True, metavar="CSV",
+                     help="measured step response: columns t, command, stroke, p_a, p_b "
+                          "(s, %%, m, Pa)")
+    cal.add_argument("--test", choices=list(CYLINDERS), default="dipper",
+                     help="section 3.2 step test whose posture and rig the data come from "
+                          "(default: %(default)s)")
+    cal.add_argument("--fit", action="append", default=[], metavar="INSTANCE.NAME=LOW:HIGH",
+                     help="a parameter to fit and its bounds (repeatable), e.g. "
+                          "arm.b_dipper=8e4:1.1e5")
+    cal.add_argument("--sigma-x", type=float, default=1e-4, metavar="M",
+                     help="noise of the stroke (default: 0.1 mm)")
+    cal.add_argument("--sigma-p", type=float, default=1e5, metavar="PA",
+                     help="noise of the pressures (default: 1 bar)")
+    cal.add_argument("--maxiter", type=int, default=30, help="generations at most")
+    cal.add_argument("--popsize", type=int, default=8,
+                     help="population per fitted parameter (differential_evolution)")
+    cal.add_argument("--seed", type=int, default=0, help="random seed of the fit")
+    cal.add_argument("--out", type=Path, default=Path("calibration"),
+                     help="output folder (default: %(default)s)")
+    cal.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                     help="an existing Dask cluster (default: a local cluster)")
+    cal.add_argument("--workers", type=int, default=None,
+                     help="worker processes of the local cluster (default: cores)")
+    parameter_options(cal)
     return p
 
 
@@ -386,6 +414,10 @@ def main(argv: list[str] | None = None) -> int:
         from .study import study_command
 
         return study_command(args)
+    if args.command == "calibrate":
+        from .calibrate import calibrate_command
+
+        return calibrate_command(args)
     parameters = _parameters(args)
     if parameters is None:
         return 2

@@ -357,7 +357,7 @@ class DaskExecutor:
             n = self.workers or os.cpu_count() or 1
             with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
                 self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                            dashboard_address=None, silence_logs=logging.ERROR)
+                                            dashboard_address=":0", silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
             self.client.wait_for_workers(n, timeout=120)
         self.startup_s = time.perf_counter() - t0
