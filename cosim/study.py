@@ -517,6 +517,19 @@ class Study:
         plot_study(rows, targets, self.out)
 
 
+def resummarise(out: Path) -> dict:
+    """Summaries and plots of a finished study again, from its ``results.parquet`` and
+    ``summary.json`` (e.g. after a change of the summary's format)."""
+    out = Path(out)
+    rows = read_parquet(out / "results.parquet")
+    doc = json.loads((out / "summary.json").read_text())
+    doc.update(summary=summarise(rows), paired=paired(rows))
+    (out / "summary.json").write_text(json.dumps(doc, indent=2, default=_jsonable) + "\n")
+    (out / "summary.md").write_text(format_summary(doc) + "\n")
+    plot_study(rows, doc.get("parameters", []), out)
+    return doc
+
+
 def study_row(sample: Sample, job: Job, row: dict) -> dict:
     """One row of ``results.parquet``: the sample, the run and its metrics."""
     out = {"sample": sample.index, "tag": sample.tag, "scenario": job.scenario,
@@ -606,21 +619,31 @@ def _q(e: dict | None, scale: float = 1.0, spec: str = ".3g") -> str:
             f"{e['q95'] * scale:{spec}}]")
 
 
+def _spread(e: dict | None) -> str:
+    """The 95 % quantile over the 5 % one: the relative spread, a robustness figure that does
+    not depend on the error's size."""
+    if e is None or not e["q05"]:
+        return "-"
+    return f"{e['q95'] / e['q05']:.3g}"
+
+
 def format_summary(doc: dict) -> str:
     """The summary as a markdown table: median [5 %, 95 %] per scenario and controller."""
     from .plots import CONTROLLER_LABELS as LAW_LABELS
 
     lines = [f"{doc['kind']}: {doc['samples']} samples x {len(doc['controllers'])} "
              f"controllers x {len(doc['scenarios'])} scenario(s), engine {doc['engine']}, "
-             f"duration {doc['duration_s'] or 'full'} s; median [5 %, 95 %]",
+             + (f"{doc['duration_s']:g} s simulated" if doc["duration_s"] else
+                "the scenarios' full length") + "; median [5 %, 95 %]",
              "",
-             "| scenario | controller | complete | RMS [mm] | peak [mm] | final abs. [mm] | "
-             "max pressure [bar] | energy [kJ] |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| scenario | controller | complete | RMS [mm] | RMS 95 %/5 % | peak [mm] | "
+             "final abs. [mm] | max pressure [bar] | energy [kJ] |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for e in doc["summary"]:
         label = LAW_LABELS.get(e["controller"], e["controller"])
         lines.append(f"| {e['scenario']} | {label} | {e['complete']}/{e['runs']} | "
-                     f"{_q(e['rms_error_m'], 1e3)} | {_q(e['peak_error_m'], 1e3)} | "
+                     f"{_q(e['rms_error_m'], 1e3)} | {_spread(e['rms_error_m'])} | "
+                     f"{_q(e['peak_error_m'], 1e3)} | "
                      f"{_q(e['final_error_m'], 1e3)} | {_q(e['max_pressure_pa'], 1e-5)} | "
                      f"{_q(e['hydraulic_energy_j'], 1e-3)} |")
     if doc.get("paired"):
@@ -647,7 +670,7 @@ def plot_study(rows: list[dict], targets: list[str], out: Path) -> None:
     ok = [r for r in rows if r["status"] == "complete" and r["rms_error_m"]]
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
-    fig, axes = plt.subplots(1, len(scenarios), figsize=(4.5 * len(scenarios), 4),
+    fig, axes = plt.subplots(1, len(scenarios), figsize=(max(6.0, 4.5 * len(scenarios)), 4),
                              squeeze=False)
     for ax, sc in zip(axes[0], scenarios, strict=True):
         data = [[r["rms_error_m"] * 1e3 for r in ok if r["scenario"] == sc
@@ -661,7 +684,7 @@ def plot_study(rows: list[dict], targets: list[str], out: Path) -> None:
         ax.set_title(sc)
         ax.set_ylabel("RMS tracking error [mm]")
         ax.grid(True, which="both", alpha=0.3)
-    fig.suptitle("RMS error per controller (box: quartiles, whiskers: 5-95 %)")
+    fig.suptitle("RMS error per controller (box: quartiles, whiskers: 5-95 %)", fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "distribution.png", dpi=110)
     plt.close(fig)
@@ -672,23 +695,29 @@ def plot_study(rows: list[dict], targets: list[str], out: Path) -> None:
     cols = min(3, len(targets))
     nrow = math.ceil(len(targets) / cols)
     fig, axes = plt.subplots(nrow, cols, figsize=(4.5 * cols, 3.3 * nrow), squeeze=False)
+    median = {}
+    for r in ok:
+        median.setdefault((r["scenario"], r["controller"]), []).append(r["rms_error_m"])
+    median = {k: float(np.median(v)) for k, v in median.items()}
     for ax, t in zip(axes.flat, targets, strict=False):
-        for c in controllers:
-            pts = [(r[t], r["rms_error_m"] * 1e3) for r in ok
-                   if r["controller"] == c and r.get(t) is not None]
-            if pts:
-                x, y = zip(*pts, strict=True)
-                ax.scatter(x, y, s=12, label=LAW_LABELS.get(c, c))
+        for sc in scenarios:
+            for c in controllers:
+                pts = [(r[t], r["rms_error_m"] / median[(sc, c)]) for r in ok
+                       if r["controller"] == c and r["scenario"] == sc and r.get(t) is not None]
+                if pts:
+                    x, y = zip(*pts, strict=True)
+                    label = LAW_LABELS.get(c, c) + (f" {sc}" if len(scenarios) > 1 else "")
+                    ax.scatter(x, y, s=12, label=label)
         ax.set_xlabel(t)
         ax.xaxis.set_major_locator(MaxNLocator(4))
         ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4))
-        ax.set_yscale("log")
-        ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
-        ax.set_ylabel("RMS [mm]")
+        ax.set_ylabel("RMS / median")
         ax.grid(True, which="both", alpha=0.3)
     for ax in list(axes.flat)[len(targets):]:
         ax.set_visible(False)
     axes.flat[0].legend(fontsize=8)
+    fig.suptitle("RMS error against each parameter, relative to the controller's median",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "sensitivity.png", dpi=110)
     plt.close(fig)
