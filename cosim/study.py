@@ -510,7 +510,8 @@ class Study:
                "scenarios": self.scenarios, "controllers": self.controllers,
                "duration_s": self.duration, "wall_time_s": wall, "parameters": targets,
                "fixed": self.fixed or {}, **(self.meta or {}),
-               "summary": summarise(rows), "paired": paired(rows)}
+               "summary": summarise(rows), "paired": paired(rows),
+               "correlations": correlations(rows, targets)}
         (self.out / "summary.json").write_text(json.dumps(doc, indent=2, default=_jsonable)
                                                + "\n")
         (self.out / "summary.md").write_text(format_summary(doc) + "\n")
@@ -523,7 +524,8 @@ def resummarise(out: Path) -> dict:
     out = Path(out)
     rows = read_parquet(out / "results.parquet")
     doc = json.loads((out / "summary.json").read_text())
-    doc.update(summary=summarise(rows), paired=paired(rows))
+    doc.update(summary=summarise(rows), paired=paired(rows),
+               correlations=correlations(rows, doc.get("parameters", [])))
     (out / "summary.json").write_text(json.dumps(doc, indent=2, default=_jsonable) + "\n")
     (out / "summary.md").write_text(format_summary(doc) + "\n")
     plot_study(rows, doc.get("parameters", []), out)
@@ -612,6 +614,28 @@ def paired(rows: list[dict]) -> list[dict]:
     return out
 
 
+def correlations(rows: list[dict], targets: Sequence[str]) -> list[dict]:
+    """Per scenario and controller: Spearman's rank correlation of the RMS error with each
+    varied parameter over the complete runs (which parameter the error follows, and which
+    way), strongest first."""
+    from scipy.stats import spearmanr
+
+    out = []
+    for sc, c in _groups(rows):
+        ok = [r for r in rows if r["scenario"] == sc and r["controller"] == c
+              and r["status"] == "complete" and r["rms_error_m"] is not None]
+        rho = {}
+        for t in targets:
+            pts = [(r[t], r["rms_error_m"]) for r in ok if r.get(t) is not None]
+            if len(pts) >= 3 and len({x for x, _ in pts}) > 1:
+                v = spearmanr(*zip(*pts, strict=True))[0]
+                if math.isfinite(v):
+                    rho[t] = float(v)
+        out.append({"scenario": sc, "controller": c,
+                    "spearman": dict(sorted(rho.items(), key=lambda kv: -abs(kv[1])))})
+    return out
+
+
 def _q(e: dict | None, scale: float = 1.0, spec: str = ".3g") -> str:
     if e is None:
         return "-"
@@ -653,6 +677,13 @@ def format_summary(doc: dict) -> str:
             lines.append(f"| {p['scenario']} | {LAW_LABELS.get(p['a'], p['a'])} | "
                          f"{LAW_LABELS.get(p['b'], p['b'])} | {p['a_better']}/{p['samples']} "
                          f"| {p['median_rms_ratio']:.3g} |")
+    if any(e["spearman"] for e in doc.get("correlations", [])):
+        lines += ["", "| scenario | controller | RMS follows (Spearman rank correlation, "
+                      "strongest three) |", "|---|---|---|"]
+        for e in doc["correlations"]:
+            top = ", ".join(f"`{t}` {v:+.2f}" for t, v in list(e["spearman"].items())[:3])
+            lines.append(f"| {e['scenario']} | {LAW_LABELS.get(e['controller'], e['controller'])}"
+                         f" | {top or '-'} |")
     return "\n".join(lines)
 
 

@@ -317,3 +317,28 @@ def test_bad_study_options_are_refused_before_anything_runs(built, tmp_path, arg
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and expect in proc.stderr, proc.stderr
     assert not (tmp_path / "x" / "results.parquet").exists()
+
+
+def test_the_summary_has_quantiles_pairs_and_rank_correlations():
+    from cosim.study import correlations, paired, summarise
+
+    rows = []
+    for i in range(20):
+        for c, scale in (("vff-pi-hp", 1.0), ("3smc", 3.0)):
+            rows.append({"scenario": "progressive", "controller": c, "sample": i,
+                         "status": "complete", "a.x": float(i), "a.y": float(i % 2),
+                         "rms_error_m": scale * (1 + i), "peak_error_m": 1.0,
+                         "final_error_m": -0.5, "max_pressure_pa": 2e7,
+                         "hydraulic_energy_j": 1.0})
+    rows.append({**rows[0], "sample": 99, "status": "crashed", "rms_error_m": None})
+    s = summarise(rows)
+    assert [(e["runs"], e["complete"]) for e in s] == [(21, 20), (20, 20)]
+    assert s[0]["rms_error_m"]["median"] == pytest.approx(10.5)
+    assert s[0]["rms_error_m"]["q05"] == pytest.approx(np.quantile(np.arange(1, 21), 0.05))
+    assert s[0]["final_error_m"]["median"] == 0.5             # absolute value
+    (pair,) = paired(rows)
+    assert (pair["a_better"], pair["samples"], pair["median_rms_ratio"]) == (20, 20,
+                                                                             pytest.approx(1 / 3))
+    rho = correlations(rows, ["a.x", "a.y"])
+    assert rho[0]["spearman"]["a.x"] == pytest.approx(1.0)
+    assert list(rho[0]["spearman"]) == ["a.x", "a.y"]         # strongest first
