@@ -275,9 +275,10 @@ def calibrate(data: Measurement, bounds: list[Bound], out: Path, fixed: dict | N
                  "delta_chi2_minus_5pct": d_chi2[0], "delta_chi2_plus_5pct": d_chi2[1],
                  "identifiable": bool(ident and not on_bound)}
         if not ident:
-            entry["reason"] = (f"changing it by 5 % changes the chi-square sum by only "
-                               f"{min(d_chi2):.3g} (< 4, the noise's 2 sigma): this step "
-                               "response does not determine it to 5 %")
+            entry["reason"] = (f"changing it by -5 % / +5 % changes the chi-square sum by "
+                               f"{d_chi2[0]:+.3g} / {d_chi2[1]:+.3g} (not both above 4, the "
+                               "noise's 2 sigma): this step response does not determine it "
+                               "to 5 %")
         elif on_bound:
             entry["reason"] = "the fit ends on its bound: widen the bounds"
         fitted[b.target] = entry
