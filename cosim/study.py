@@ -293,7 +293,12 @@ def run_job(job: Job) -> dict:
                                 "the FMUs must be on a path every worker can read")
     with tempfile.TemporaryDirectory(prefix="backhoe_study_") as tmp:
         mine = replace(job, out=tmp, plot=False)
-        rows = Runner(1).run([mine])
+        runner = Runner(1)
+        _ACTIVE.add(runner)
+        try:
+            rows = runner.run([mine])
+        finally:
+            _ACTIVE.discard(runner)
         if not rows:
             return _failed_row(job, "the run returned no result", "interrupted")
         row = rows[0]
@@ -306,6 +311,22 @@ def run_job(job: Job) -> dict:
     for k in ("csv", "png", "log", "config"):
         row.pop(k, None)
     return row
+
+
+_ACTIVE: set = set()
+"""The runners of the tasks running in this (Dask worker) process."""
+
+
+def stop_active_runs() -> int:
+    """Ask every run in flight in this process to stop (run on each Dask worker when a study
+    is interrupted): each ends at its next step as ``interrupted``, keeping its rows' metrics,
+    and its temporary files are removed, as a campaign's runs on Ctrl-C."""
+    import signal
+
+    runners = list(_ACTIVE)
+    for r in runners:
+        r._stop(signal.SIGTERM, None)
+    return len(runners)
 
 
 def _final_error(csv: Path) -> float | None:
@@ -343,6 +364,7 @@ class DaskExecutor:
         self.client = None
         self.cluster = None
         self.startup_s = math.nan
+        self.interrupted = False
 
     def __enter__(self) -> DaskExecutor:
         import logging
@@ -379,6 +401,7 @@ class DaskExecutor:
         futures = [self.client.submit(fn, item, pure=False, retries=0) for item in items]
         index = {f.key: i for i, f in enumerate(futures)}
         out: list = [None] * len(items)
+        done = [False] * len(items)
         try:
             for f in as_completed(futures):
                 i = index[f.key]
@@ -388,18 +411,46 @@ class DaskExecutor:
                     if on_error is None:
                         raise
                     out[i] = on_error(items[i], exc)
+                done[i] = True
                 if on_done is not None:
                     on_done()
+        except KeyboardInterrupt as exc:  # Ctrl-C: what finished is kept
+            self.interrupted = True
+            if on_error is None:
+                raise
+            self._stop_runs(futures, index, out, done)
+            for i, ok in enumerate(done):
+                if not ok:
+                    out[i] = on_error(items[i], exc)
         finally:
             for f in futures:
                 f.cancel()
         return out
 
 
+    def _stop_runs(self, futures, index, out, done, wait_s: float = 10.0) -> None:
+        """Cancel every task not finished and stop the runs in flight on every worker
+        (:func:`stop_active_runs`, repeated until none is left, at most ``wait_s``), so that
+        they end at their next step and remove their temporary files before the cluster
+        closes. Their rows are ``interrupted``."""
+        pending = [f for f in futures if not done[index[f.key]]]
+        deadline = time.monotonic() + wait_s
+        try:
+            self.client.cancel(pending)
+            while time.monotonic() < deadline:
+                if not any(self.client.run(stop_active_runs).values()):
+                    break
+                time.sleep(0.5)
+        except Exception:  # a cluster going away: nothing more to stop
+            pass
+
+
 def _task_error(job: Job, exc: BaseException) -> dict:
     """The row of a task whose Dask worker died or raised: crashed or failed, once."""
     from distributed import KilledWorker
 
+    if isinstance(exc, KeyboardInterrupt):
+        return _failed_row(job, "interrupted before it finished", "interrupted")
     if isinstance(exc, KilledWorker):
         return _failed_row(job, f"the Dask worker running it died (not retried): {exc}",
                            "crashed")
@@ -423,6 +474,7 @@ class Study:
     timeout: float | None = None
     loads: dict | None = None              # target -> loads it acts on (Monte Carlo)
     meta: dict | None = None
+    interrupted: bool = False              # stopped by Ctrl-C or SIGTERM (rows kept)
 
     def __post_init__(self):
         from .campaign import CampaignError, check_options, prepare_output
@@ -493,9 +545,11 @@ class Study:
         try:
             if executor is not None:
                 raw = executor.map(run_job, jobs, bar.update_one, _task_error)
+                self.interrupted = executor.interrupted
             else:
                 with DaskExecutor(scheduler, workers) as ex:
                     raw = ex.map(run_job, jobs, bar.update_one, _task_error)
+                    self.interrupted = ex.interrupted
         finally:
             bar.close()
         wall = time.perf_counter() - t0
@@ -938,13 +992,26 @@ def study_command(args) -> int:
                       args.duration, fixed, options, args.timeout, loads, meta)
     except Exception as exc:  # StudyError, CampaignError, a bad system file
         return fail(str(exc))
-    rows = study.run(args.scheduler, args.workers, progress=not args.no_progress)
+    import signal
+
+    def stop(signum, _frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        rows = study.run(args.scheduler, args.workers, progress=not args.no_progress)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     doc = json.loads((study.out / "summary.json").read_text())
     print(format_summary(doc))
     print(f"\nresults in {study.out.resolve()} (results.parquet, summary.md, summary.json, "
           "distribution.png, sensitivity.png)")
     bad = [r for r in rows if r["status"] != "complete"]
-    for r in bad[:10]:
+    for r in [r for r in bad if r["status"] != "interrupted"][:10]:
         print(f"{str(r['status']).upper()} {r['scenario']}/{r['controller']} sample "
               f"{r['sample']}: {r['error']}", file=sys.stderr)
+    if study.interrupted:
+        print(f"interrupted: {len(rows) - len(bad)} complete run(s) kept in results.parquet",
+              file=sys.stderr)
+        return 130
     return 1 if bad else 0

@@ -342,3 +342,38 @@ def test_the_summary_has_quantiles_pairs_and_rank_correlations():
     rho = correlations(rows, ["a.x", "a.y"])
     assert rho[0]["spearman"]["a.x"] == pytest.approx(1.0)
     assert list(rho[0]["spearman"]) == ["a.x", "a.y"]         # strongest first
+
+
+def test_sigterm_stops_a_study_keeping_its_rows_and_leaving_no_runs(built, tmp_path):
+    """SIGTERM (as Ctrl-C) while runs are in flight: they stop, their temporary folders go,
+    results.parquet has every run (interrupted ones so marked), the exit status is 130."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    out = tmp_path / "out"
+    env = dict(os.environ, TMPDIR=str(tmp))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cosim", "study", "montecarlo", "--ssp", str(built["ssp"]),
+         "--samples", "2", "--controller", "p", "--duration", "20", "--workers", "2",
+         "--no-progress", "--out", str(out)], env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 90
+        while not list(tmp.glob("backhoe_study_*/*.csv.part")):     # runs streaming rows
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.2)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    rows = read_parquet(out / "results.parquet")
+    assert [r["status"] for r in rows] == ["interrupted", "interrupted"]
+    assert "interrupted" in stderr
+    time.sleep(1.0)
+    assert not list(tmp.glob("backhoe_study_*")) and not list(tmp.glob("backhoe_runs_*"))
+    left = subprocess.run(["pgrep", "-f", f"cosim.runner --serve {tmp}"], capture_output=True,
+                          text=True).stdout.split()
+    assert not left
