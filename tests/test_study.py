@@ -218,7 +218,7 @@ def external_cluster(tmp_path):
                 with Client(address, timeout=5) as c:
                     c.wait_for_workers(2, timeout=max(1, deadline - time.monotonic()))
                 break
-            except (OSError, TimeoutError):
+            except Exception:  # not up yet (OSError, a timeout of either kind)
                 if time.monotonic() > deadline or any(p.poll() is not None for p in procs):
                     raise
                 time.sleep(0.5)
