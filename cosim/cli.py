@@ -233,6 +233,9 @@ def _parser() -> argparse.ArgumentParser:
                              "~/.cache/backhoe-cosim/build)")
         sp.add_argument("--replace", action="append", default=[], metavar="INSTANCE=FMU",
                         help="cosim: run INSTANCE with another FMU (repeatable)")
+        sp.add_argument("--resume", action="store_true",
+                        help="keep the complete runs of an earlier study in --out with the "
+                             "same settings and samples, run only the others")
         sp.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     mc = ssub.add_parser("montecarlo", help="N samples of parameter distributions, every "

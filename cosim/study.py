@@ -42,7 +42,7 @@ import tempfile
 import time
 import zlib
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -475,6 +475,7 @@ class Study:
     loads: dict | None = None              # target -> loads it acts on (Monte Carlo)
     meta: dict | None = None
     interrupted: bool = False              # stopped by Ctrl-C or SIGTERM (rows kept)
+    kept: dict = field(default_factory=dict, repr=False)   # rows kept by --resume
 
     def __post_init__(self):
         from .campaign import CampaignError, check_options, prepare_output
@@ -535,15 +536,50 @@ class Study:
                                        tag=s.tag, plot=False)))
         return out
 
+    def _options_key(self) -> dict:
+        return json.loads(json.dumps({k: v for k, v in sorted(self.options.items())},
+                                     default=str))
+
+    def reusable(self, pairs) -> dict[int, dict]:
+        """The complete rows of an earlier study in ``out`` that are runs of ``pairs``: same
+        engine, options, fixed parameters, scenario, controller, duration and sample values."""
+        try:
+            old = read_parquet(self.out / "results.parquet")
+            doc = json.loads((self.out / "summary.json").read_text())
+        except (OSError, ValueError):
+            return {}
+        fixed = json.loads(json.dumps(self.fixed or {}))
+        if (doc.get("engine") != self.engine or doc.get("fixed", {}) != fixed
+                or doc.get("options") != self._options_key()):
+            return {}
+        by = {(r["scenario"], r["controller"], r["tag"]): r for r in old
+              if r.get("status") == "complete"}
+        out = {}
+        for i, (s, j) in enumerate(pairs):
+            r = by.get((j.scenario, j.controller, s.tag))
+            varied = {t for t, v in s.values.items() if v is not None}
+            if (r is not None and r.get("duration_s") == float(j.duration)
+                    and {k for k, v in r.items() if "." in k and v is not None} == varied
+                    and all(r.get(t) == v for t, v in s.values.items())):
+                out[i] = r
+        return out
+
     def run(self, scheduler: str | None = None, workers: int | None = None,
-            progress: bool = True, executor: DaskExecutor | None = None) -> list[dict]:
-        """Run every job on the cluster; write and return the rows (order of :meth:`jobs`)."""
+            progress: bool = True, executor: DaskExecutor | None = None,
+            resume: bool = False) -> list[dict]:
+        """Run every job on the cluster; write and return the rows (order of :meth:`jobs`).
+        With ``resume``, the complete rows of the same runs already in ``out`` are kept and
+        those runs not repeated (:meth:`reusable`)."""
         pairs = self.jobs()
-        jobs = [j for _, j in pairs]
+        self.kept = self.reusable(pairs) if resume else {}
+        todo = [i for i in range(len(pairs)) if i not in self.kept]
+        jobs = [pairs[i][1] for i in todo]
         bar = _progress(len(jobs), progress)
         t0 = time.perf_counter()
         try:
-            if executor is not None:
+            if not jobs:
+                raw = []
+            elif executor is not None:
                 raw = executor.map(run_job, jobs, bar.update_one, _task_error)
                 self.interrupted = executor.interrupted
             else:
@@ -553,7 +589,9 @@ class Study:
         finally:
             bar.close()
         wall = time.perf_counter() - t0
-        rows = [study_row(s, j, r) for (s, j), r in zip(pairs, raw, strict=True)]
+        fresh = dict(zip(todo, raw, strict=True))
+        rows = [self.kept[i] if i in self.kept else study_row(s, j, fresh[i])
+                for i, (s, j) in enumerate(pairs)]
         self.write(rows, wall)
         return rows
 
@@ -563,7 +601,8 @@ class Study:
         doc = {"kind": self.kind, "engine": self.engine, "samples": len(self.samples),
                "scenarios": self.scenarios, "controllers": self.controllers,
                "duration_s": self.duration, "wall_time_s": wall, "parameters": targets,
-               "fixed": self.fixed or {}, **(self.meta or {}),
+               "fixed": self.fixed or {}, "options": self._options_key(),
+               "resumed_runs": len(self.kept), **(self.meta or {}),
                "summary": summarise(rows), "paired": paired(rows),
                "correlations": correlations(rows, targets)}
         (self.out / "summary.json").write_text(json.dumps(doc, indent=2, default=_jsonable)
@@ -999,13 +1038,16 @@ def study_command(args) -> int:
 
     previous = signal.signal(signal.SIGTERM, stop)
     try:
-        rows = study.run(args.scheduler, args.workers, progress=not args.no_progress)
+        rows = study.run(args.scheduler, args.workers, progress=not args.no_progress,
+                         resume=args.resume)
     finally:
         signal.signal(signal.SIGTERM, previous)
     doc = json.loads((study.out / "summary.json").read_text())
     print(format_summary(doc))
     print(f"\nresults in {study.out.resolve()} (results.parquet, summary.md, summary.json, "
           "distribution.png, sensitivity.png)")
+    if study.kept:
+        print(f"{len(study.kept)} complete run(s) kept from before (--resume)")
     bad = [r for r in rows if r["status"] != "complete"]
     for r in [r for r in bad if r["status"] != "interrupted"][:10]:
         print(f"{str(r['status']).upper()} {r['scenario']}/{r['controller']} sample "

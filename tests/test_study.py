@@ -377,3 +377,35 @@ def test_sigterm_stops_a_study_keeping_its_rows_and_leaving_no_runs(built, tmp_p
     left = subprocess.run(["pgrep", "-f", f"cosim.runner --serve {tmp}"], capture_output=True,
                           text=True).stdout.split()
     assert not left
+
+
+def test_resume_keeps_the_complete_runs_and_runs_only_the_new_samples(study, serial):
+    """After the local-cluster study: 3 samples of the same seed are the 2 before and one
+    more; --resume runs only the new sample's runs and keeps the others' rows as they were."""
+    if not (study.out / "results.parquet").exists():      # this test run alone
+        with DaskExecutor(workers=2) as ex:
+            study.run(executor=ex, progress=False)
+    before = read_parquet(study.out / "results.parquet")
+    assert len(before) == 4
+    more = replace(study, samples=monte_carlo_samples(default_distributions(), 3, SEED))
+    assert [s.values for s in more.samples[:2]] == [s.values for s in study.samples]
+    calls = []
+    with DaskExecutor(workers=2) as ex:
+        real = ex.map
+
+        def counting(fn, items, *a, **k):
+            calls.append(len(items))
+            return real(fn, items, *a, **k)
+
+        ex.map = counting
+        rows = more.run(executor=ex, progress=False, resume=True)
+    assert calls == [2] and len(more.kept) == 4 and len(rows) == 6
+    old = {(r["tag"], r["controller"]): r for r in before}
+    for r in rows:
+        if r["tag"] in ("s0000", "s0001"):
+            assert r == old[(r["tag"], r["controller"])]        # wall time included: not rerun
+        else:
+            assert r["status"] == "complete"
+    # another fixed parameter: nothing can be kept
+    other = replace(more, fixed={"ctrl": {"gain_scale": 1.0}})
+    assert other.reusable(other.jobs()) == {}
