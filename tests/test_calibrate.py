@@ -46,6 +46,7 @@ def test_the_synthetic_stroke_is_quantised_to_the_sensor_resolution(data):
     assert set(np.unique(m.command)) == {0.0, 40.0}
 
 
+@pytest.mark.slow          # about 40-70 s on 2 shared cores: some 100 rig runs of 0.9 s
 def test_friction_and_mass_are_fitted_within_5_percent(data, tmp_path):
     bounds = [Bound("arm.b_dipper", 0.75 * B, 1.25 * B),
               Bound("arm.mass_dipper", 0.75 * M, 1.25 * M),
