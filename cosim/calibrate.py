@@ -49,7 +49,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import sys
 from collections.abc import Callable, Sequence
 from contextlib import contextmanager
@@ -385,31 +384,19 @@ class Objective:
 def dask_map(scheduler: str | None = None, workers: int | None = None):
     """A map-like callable that evaluates on a Dask cluster: the scheduler at ``scheduler``
     (``tcp://HOST:PORT``), or a ``LocalCluster`` of ``workers`` processes (default: one per
-    core), shut down on exit. Each task is one objective evaluation; none is retried."""
+    core), shut down on exit - the executor of the studies
+    (:class:`cosim.study.DaskExecutor`). Each task is one objective evaluation; none is
+    retried."""
     try:
-        from dask.distributed import Client, LocalCluster
+        import distributed  # noqa: F401
     except ImportError:
         raise CalibrationError("the Dask cluster needs dask.distributed: pip install "
                                "'backhoe-cosim[study]' (or --workers 0 to evaluate here)") \
             from None
-    cluster = None
-    if scheduler:
-        client = Client(scheduler, timeout="30s")
-    else:
-        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                               processes=True, dashboard_address=None)
-        client = Client(cluster)
+    from .study import DaskExecutor
 
-    def mapper(func, iterable):
-        futures = client.map(func, list(iterable), pure=False, retries=0)
-        return client.gather(futures)
-
-    try:
-        yield mapper
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    with DaskExecutor(scheduler, workers) as ex:
+        yield lambda func, iterable: ex.map(func, list(iterable))
 
 
 class _Recorder:
