@@ -164,7 +164,8 @@ def default_distributions() -> tuple[Distribution, ...]:
         v = float(_setting(target).default)
         return Distribution(target, "uniform", v * (1 - frac), v * (1 + frac), source, loads)
 
-    fitted = "Appendix C fit (Tables C.4-C.7), searched within +-15 % (Table C.1)"
+    fitted = ("Appendix C fit (Table C.5); Table C.2 searched +-50 % (friction) and +-15 % "
+              "(m2): +-15 % is a choice, no confidence interval is printed")
     return (
         Distribution("drives.eps_air_scale", "lognormal", 1.0, 0.5,
                      "air content of Tables 3.1-3.4 (eqs. 2.43-2.45): not measured, a factor "
