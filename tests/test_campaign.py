@@ -7,10 +7,10 @@ minutes on 2 cores): marked ``slow``; CI runs it.
 
 import math
 
-import numpy as np
 import pytest
 
 from components.metrics import THESIS_TABLE_8_1
+from cosim.agreement import judge, load_spread
 from cosim.campaign import format_table, run_campaign
 from cosim.results import RunResult
 from cosim.scenarios import CONTROLLERS, SCENARIOS
@@ -68,46 +68,56 @@ def test_each_rms_within_factor_3_of_table_8_1(campaign):
 
 
 RUNS = [(s, c) for s in SCENARIOS for c in CONTROLLERS]
-# Runs whose dipper position differs from the reference by more than 0.05 mm RMS (measured,
-# see the README): the 3SMC switching law turns tiny differences into another switching
-# sequence - the reference itself moves by 0.46 mm RMS when its tolerances are tightened 10x
-# (acceleration/3SMC) - and the P controller's slow, friction-limited approach after the
-# pallet has been set down (abrupt/P, 0.17 mm; the reference itself moves by up to 0.27 mm
-# there under 10x tighter tolerances). strict: a run that starts to agree makes the test fail,
-# so this list must be kept true.
-POSITION_DEVIATES = {("acceleration", "3smc"), ("progressive", "3smc"), ("abrupt", "3smc"),
-                     ("abrupt", "p")}
+# The reference's own spread per run: its RMS and peak errors and dipper position at default,
+# 10x and 100x tighter tolerances (python -m cosim agreement, cosim/agreement.py). The quantised
+# and, with 3SMC, switching loop moves by up to tenths of a millimetre when only the
+# integrator's tolerances change, so each run is held to the larger of the fixed bounds and
+# that spread.
+SPREAD = load_spread()
 
-
-# The 3SMC RMS error is itself sensitive: the reference's own acceleration/3SMC RMS error moves
-# by 8 % (2.06e-3 -> 1.90e-3 m) when its tolerances are tightened 10x, so no coupling can be
-# held to 5 % there; its runs are held to 15 %, the others to the 5 % asked.
-RMS_TOLERANCE = {"p": 0.05, "vff-pi-hp": 0.05, "3smc": 0.15}
+# Runs where the co-simulation differs from the reference by more than the reference's own
+# spread (measured with python -m cosim agreement; README, "Co-simulation against the
+# reference"). The 1 ms coupling perturbs the loop by 0.01-0.03 mm in its smooth phases, far
+# more than the integrator's tolerances do, and the switching 3SMC law and the P loop's
+# friction-limited stop at the end of abrupt amplify it; a 1 um change of the reference's own
+# start moves abrupt/P by only 0.010 mm, so the reference's sensitivity does not explain it.
+# strict: a run that starts to agree fails here, so the list stays true.
+DISAGREES = {
+    ("acceleration", "3smc"): "RMS 5.7 % (bound 5 %), peak 9.7 % (5 %), position 0.71 mm "
+                              "(0.22 mm)",
+    ("progressive", "3smc"): "peak 14.4 % (bound 13.2 %), position 0.38 mm (0.32 mm)",
+    ("abrupt", "p"): "position 0.17 mm (bound 0.05 mm), from the stop after 16 s",
+    ("abrupt", "3smc"): "position 0.49 mm (bound 0.31 mm)",
+}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("key", RUNS, ids=[f"{s}-{c}" for s, c in RUNS])
-def test_cosim_rms_error_close_to_the_reference(campaign, cosim_campaign, key):
-    ref_rows, _ = campaign
-    co_rows, _ = cosim_campaign
-    assert co_rows[key]["error"] is None, co_rows[key]["error"]
-    assert co_rows[key]["rms_error_m"] == pytest.approx(ref_rows[key]["rms_error_m"],
-                                                        rel=RMS_TOLERANCE[key[1]])
+def test_the_measured_spread_is_of_this_reference(campaign):
+    """The spread data was measured with the reference as it is: its default-tolerance runs
+    are the campaign's (to round-off where the loop is smooth, within the measured spread
+    where it switches: a last-digit difference of another CPU may move a 3SMC run as far as a
+    tolerance change does); a stale file fails here."""
+    rows, _ = campaign
+    for (s, c), r in rows.items():
+        sp = SPREAD["runs"][f"{s}/{c}"]
+        assert sp["rms"][0] == pytest.approx(r["rms_error_m"],
+                                             rel=max(1e-6, sp["rms_spread"])), (s, c)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("key", [
-    pytest.param(k, marks=pytest.mark.xfail(strict=True, reason="measured deviation, see list"))
-    if k in POSITION_DEVIATES else k for k in RUNS], ids=[f"{s}-{c}" for s, c in RUNS])
-def test_cosim_position_within_0_05_mm_rms_of_the_reference(campaign, cosim_campaign, key):
+    pytest.param(k, marks=pytest.mark.xfail(strict=True, reason="measured: " + DISAGREES[k]))
+    if k in DISAGREES else k for k in RUNS], ids=[f"{s}-{c}" for s, c in RUNS])
+def test_cosim_agrees_with_the_reference_within_its_own_spread(campaign, cosim_campaign, key):
+    """RMS and peak error within max(5 %, the reference's spread); dipper position RMS
+    difference within max(0.05 mm, the reference's spread)."""
     _, ref_out = campaign
     _, co_out = cosim_campaign
     s, c = key
     ref = RunResult.read_csv(ref_out / f"{s}_{c}.csv")
     co = RunResult.read_csv(co_out / f"{s}_{c}.csv")
-    assert co.n == ref.n
-    diff = co.x_dipper - ref.x_dipper
-    assert np.sqrt(np.mean(diff ** 2)) <= 0.05e-3
+    verdict = judge(co, ref, SPREAD["runs"][f"{s}/{c}"])
+    assert verdict["ok"], verdict
 
 
 @pytest.mark.slow
