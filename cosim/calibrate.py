@@ -47,6 +47,7 @@ parameters), ``calibration.json`` (fitted values, ranges, objective, identifiabi
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import math
 import sys
@@ -464,8 +465,13 @@ def calibrate(data: Measured, fit: dict[str, tuple[float, float]], fixed: dict |
     start = {n: _current_value(*n.split(".", 1), fixed) for n in names}
     j_start = obj([start[n] for n in names])
     rec = _Recorder(workers or map, progress)
+    # the start values join the first population when they lie in the ranges, so the fit is
+    # never worse than where it started
+    x_start = [start[n] for n in names]
+    inside = all(lo <= v <= hi for v, (lo, hi) in zip(x_start, bounds, strict=True))
     res = differential_evolution(obj, bounds, workers=rec, updating="deferred", popsize=popsize,
-                                 maxiter=maxiter, tol=tol, seed=seed, polish=False, init="sobol")
+                                 maxiter=maxiter, tol=tol, seed=seed, polish=False, init="sobol",
+                                 x0=x_start if inside else None)
     fitted = {n: float(v) for n, v in zip(names, res.x, strict=True)}
     cal = Calibration(data.link, names, dict(fit), start, fitted, float(res.fun), j_start,
                       rec.evaluations, message=str(res.message),
@@ -702,6 +708,10 @@ def calibrate_command(args) -> int:
         out = check_out_dir(args.out)
         data = Measured.read_csv(args.data, args.link)
         fit = parse_fit(args.fit, args.link, fixed)
+        if (args.workers != 0 or args.scheduler) and importlib.util.find_spec(
+                "distributed") is None:
+            raise CalibrationError("the Dask cluster needs dask.distributed: pip install "
+                                   "'backhoe-cosim[study]' (or --workers 0 to evaluate here)")
     except (CalibrationError, ParameterError, ParameterFileError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

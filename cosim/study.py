@@ -957,6 +957,15 @@ __all__ = ["DaskExecutor", "Distribution", "Sample", "Study", "StudyError", "ben
 
 
 # ---------------------------------------------------------------------- command line
+def missing_study_packages() -> list[str]:
+    """The packages of the ``study`` extra that cannot be imported here."""
+    import importlib.util
+
+    return [name for name, module in (("dask[distributed]", "distributed"),
+                                      ("pyarrow", "pyarrow"))
+            if importlib.util.find_spec(module) is None]
+
+
 def study_command(args) -> int:
     """``python -m cosim study montecarlo|sweep|bench`` (see :mod:`cosim.cli`)."""
     import sys
@@ -969,6 +978,9 @@ def study_command(args) -> int:
         print(f"error: {msg}", file=sys.stderr)
         return code
 
+    missing = missing_study_packages()
+    if missing:
+        return fail(f"studies need {' and '.join(missing)}: pip install 'backhoe-cosim[study]'")
     if args.study == "bench":
         try:
             ssp = str(ensure_built(None, args.build_dir))

@@ -168,3 +168,31 @@ def test_synthetic_command_writes_data_the_fit_reads(tmp_path):
                  "--set", "arm.b_bucket=40000"]) == 0
     d = Measured.read_csv(f, "bucket")
     assert d.has_pressures and d.command.max() == pytest.approx(50.0)
+
+
+def test_without_dask_the_command_says_what_to_install(tmp_path, capsys, monkeypatch):
+    import importlib.util
+
+    import cosim.calibrate as cal
+    import cosim.study as study
+
+    f = synthetic("dipper", steps=STEPS, duration=0.3).write_csv(tmp_path / "d.csv")
+    real = importlib.util.find_spec
+    monkeypatch.setattr(cal.importlib.util, "find_spec",
+                        lambda name, *a: None if name == "distributed" else real(name, *a))
+    assert main(["calibrate", "--link", "dipper", "--data", str(f), "--out",
+                 str(tmp_path / "c")]) == 2
+    assert "pip install 'backhoe-cosim[study]'" in capsys.readouterr().err
+    monkeypatch.setattr(study, "missing_study_packages", lambda: ["pyarrow"])
+    assert main(["study", "montecarlo", "--samples", "1", "--out", str(tmp_path / "s")]) == 2
+    assert "studies need pyarrow" in capsys.readouterr().err
+
+
+def test_the_fit_is_never_worse_than_its_start(tmp_path):
+    """One generation of two: the start values (here the truth) are in the population."""
+    from cosim.calibrate import calibrate
+
+    data = synthetic("dipper", steps=STEPS, duration=0.6, seed=2)
+    cal = calibrate(data, {"arm.b_dipper": (4e4, 1.2e5)}, popsize=2, maxiter=1,
+                    check_identifiability=False)
+    assert cal.objective <= cal.objective_start
