@@ -195,14 +195,12 @@ class Measured:
         return cls(link, grid - grid[0], held, lin(x), lin(p_a), lin(p_b), source)
 
     def write_csv(self, path: str | Path) -> Path:
+        from .verify import write_columns
+
         cols = {"t": self.t, "command": self.command, "x": self.x}
         if self.has_pressures:
             cols.update(p_a=self.p_a, p_b=self.p_b)
-        with open(path, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(cols)
-            w.writerows(zip(*(c.tolist() for c in cols.values()), strict=True))
-        return Path(path)
+        return write_columns(path, cols)
 
 
 def _check_link(link: str) -> None:
@@ -337,13 +335,11 @@ def default_range(name: str, value: float) -> tuple[float, float]:
 
 
 def _nest(names: Sequence[str], values, fixed: dict | None) -> dict:
+    from .parameters import with_values
     from .system import expand_groups
 
-    p = {k: dict(v) for k, v in expand_groups(fixed or {}).items()}
-    for full, v in zip(names, values, strict=True):
-        inst, _, name = full.partition(".")
-        p.setdefault(inst, {})[name] = float(v)
-    return p
+    return with_values(expand_groups(fixed or {}),
+                       [(n, float(v)) for n, v in zip(names, values, strict=True)])
 
 
 @dataclass
@@ -381,6 +377,12 @@ class Objective:
 
 
 # ---------------------------------------------------------------------------- workers
+def _require_dask() -> None:
+    if importlib.util.find_spec("distributed") is None:
+        raise CalibrationError("the Dask cluster needs dask.distributed: pip install "
+                               "'backhoe-cosim[study]' (or --workers 0 to evaluate here)")
+
+
 @contextmanager
 def dask_map(scheduler: str | None = None, workers: int | None = None):
     """A map-like callable that evaluates on a Dask cluster: the scheduler at ``scheduler``
@@ -388,12 +390,7 @@ def dask_map(scheduler: str | None = None, workers: int | None = None):
     core), shut down on exit - the executor of the studies
     (:class:`cosim.study.DaskExecutor`). Each task is one objective evaluation; none is
     retried."""
-    try:
-        import distributed  # noqa: F401
-    except ImportError:
-        raise CalibrationError("the Dask cluster needs dask.distributed: pip install "
-                               "'backhoe-cosim[study]' (or --workers 0 to evaluate here)") \
-            from None
+    _require_dask()
     from .study import DaskExecutor
 
     with DaskExecutor(scheduler, workers) as ex:
@@ -698,7 +695,7 @@ def calibrate_command(args) -> int:
                 raise CalibrationError(f"--x0 expects four strokes boom,dipper,extender,bucket "
                                        f"in m, got {args.x0!r}")
         if args.synthetic is not None:
-            data = synthetic(args.link, fixed, noise_p=args.noise_p, seed=args.seed or 0, x0=x0)
+            data = synthetic(args.link, fixed, noise_p=args.noise_p, seed=args.seed, x0=x0)
             data.write_csv(args.synthetic)
             print(f"written synthetic step responses of the {args.link} link "
                   f"(parameters: {fixed or 'defaults'}) to {args.synthetic}")
@@ -708,10 +705,8 @@ def calibrate_command(args) -> int:
         out = check_out_dir(args.out)
         data = Measured.read_csv(args.data, args.link)
         fit = parse_fit(args.fit, args.link, fixed)
-        if (args.workers != 0 or args.scheduler) and importlib.util.find_spec(
-                "distributed") is None:
-            raise CalibrationError("the Dask cluster needs dask.distributed: pip install "
-                                   "'backhoe-cosim[study]' (or --workers 0 to evaluate here)")
+        if args.workers != 0 or args.scheduler:
+            _require_dask()
     except (CalibrationError, ParameterError, ParameterFileError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -96,6 +96,16 @@ def collect(files=(), assignments=()) -> dict[str, dict]:
     return out
 
 
+def with_values(parameters: dict | None, values) -> dict[str, dict]:
+    """``{instance: {name: value}}``: a copy of ``parameters`` with ``values`` (pairs or a
+    mapping of ``"INSTANCE.NAME": value``) set on top."""
+    out = {inst: dict(v) for inst, v in (parameters or {}).items()}
+    for target, value in (values.items() if hasattr(values, "items") else values):
+        inst, _, name = target.partition(".")
+        out.setdefault(inst, {})[name] = value
+    return out
+
+
 def write_parameter_file(path: str | Path, parameters: dict[str, dict],
                          header: str = "") -> Path:
     """Write ``parameters`` as a TOML parameter file (what :func:`read_parameter_file`
@@ -121,4 +131,4 @@ def write_parameter_file(path: str | Path, parameters: dict[str, dict],
 
 
 __all__ = ["ParameterFileError", "collect", "parse_assignment", "parse_value",
-           "read_parameter_file", "write_parameter_file"]
+           "read_parameter_file", "with_values", "write_parameter_file"]

@@ -269,14 +269,13 @@ def sweep_samples(axes: Sequence[Axis], lhs: int | None = None, seed: int = 0) -
 
 def sample_overrides(sample: Sample, fixed: dict | None = None) -> dict[str, dict]:
     """The ``{instance: {name: value}}`` of a sample on top of the fixed parameters."""
-    out = {inst: dict(values) for inst, values in (fixed or {}).items()}
-    for target, value in sample.values.items():
-        inst, _, name = target.partition(".")
+    from .parameters import with_values
+
+    def typed(target, value):
         s = _setting(target)
-        if s is not None and s.kind == "Integer":
-            value = int(round(value))
-        out.setdefault(inst, {})[name] = value
-    return out
+        return int(round(value)) if s is not None and s.kind == "Integer" else value
+
+    return with_values(fixed, {t: typed(t, v) for t, v in sample.values.items()})
 
 
 # ---------------------------------------------------------------------- one run (the task)

@@ -346,12 +346,16 @@ class StepRecord:
         return cols
 
     def write_csv(self, path: Path) -> Path:
-        cols = self.columns()
-        with open(path, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(cols)
-            w.writerows(zip(*(c.tolist() for c in cols.values()), strict=True))
-        return path
+        return write_columns(path, self.columns())
+
+
+def write_columns(path: str | Path, cols: dict[str, np.ndarray]) -> Path:
+    """Write equal-length columns ``{name: array}`` as a CSV with a header row."""
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        w.writerows(zip(*(c.tolist() for c in cols.values()), strict=True))
+    return Path(path)
 
 
 def rig_parameters(parameters: dict | None = None):
