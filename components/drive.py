@@ -41,6 +41,10 @@ Leakage across the piston is treated explicitly (its time constant is tens of se
 Pressures are finally limited to ``[p_floor, p_ceiling]``; any volume removed by that hard limit
 is booked as relief flow, so the balance still closes.
 
+The sub-step loop also exists as a line-by-line C transcription (``bh_drive_step`` in
+``components/kernels.c``, :mod:`components.native`), used when available: the same results to
+the last bit, about a third of the time per step.
+
 The continuous right-hand side :meth:`ValveCylinder.derivatives` describes the same physics for the
 monolithic reference simulation, which integrates it with a tight implicit solver and applies
 the delays to its zero-order-hold command record.
@@ -54,6 +58,7 @@ from collections import deque
 
 import numpy as np
 
+from . import native as _native
 from .errors import InputRangeError, finite
 from .fluid import BulkModulus
 from .parameters.hydraulics import DriveParams, drive_params
@@ -86,6 +91,10 @@ class ValveCylinder:
         Parameter set, or the name of a thesis drive (boom, dipper, extender, bucket).
     h_max : float
         Longest internal sub-step (s); see the module docstring.
+    native : bool, optional
+        Step with the compiled kernel (:mod:`components.native`, the same numbers to the last
+        bit) or the Python one; ``None`` (default) takes the compiled one when it is available
+        and ``BACKHOE_NATIVE`` is not 0, ``True`` requires it.
 
     Attributes (outputs after the last step)
     ----------------------------------------
@@ -98,7 +107,8 @@ class ValveCylinder:
     x_v : spool position (%), clipped to +-100
     """
 
-    def __init__(self, params: DriveParams | str = "dipper", *, h_max: float = DEFAULT_H_MAX):
+    def __init__(self, params: DriveParams | str = "dipper", *, h_max: float = DEFAULT_H_MAX,
+                 native: bool | None = None):
         if isinstance(params, str):
             params = drive_params(params)
         if not isinstance(params, DriveParams):
@@ -142,6 +152,27 @@ class ValveCylinder:
         self.q_t = 0.0
         self.x_v = 0.0
         self.compressed_volume_change = 0.0  # bookkeeping of the last step (m^3)
+        self._lib = _native.select(native)
+        if self._lib is not None:
+            self._cpar = self._lib.block(self._block())
+            self._plan_h = None   # the step size of _plan: (n, hs, Ad, Bd) of the sub-steps
+
+    @property
+    def native(self) -> bool:
+        """Whether this drive steps with the compiled kernel."""
+        return self._lib is not None
+
+    def _block(self) -> list[float]:
+        """The parameter block of ``bh_drive_step`` / ``bh_drive_derivatives`` (kernels.c)."""
+        b = self._beta
+        a = [0.0] * 9
+        for i, row in enumerate(self._a_rows):
+            a[3 * i:3 * i + len(row)] = row
+        bv = list(self._b_vec) + [0.0] * (3 - len(self._b_vec))
+        return [self._ka, self._kb, self._ptr, self._db, self.area_a, self.area_b, self._cl,
+                self._g, self._prel, self._pac, self._pmin, self._pmax, self._va0, self._vb0,
+                self._vmin, b._a, b._inv_bf, b._inv_c, b._c, b._p0, b._pmin,
+                1.0 if self.n_spool == 3 else 0.0, float(self._ix), *a, *bv]
 
     @property
     def bulk_modulus(self) -> BulkModulus:
@@ -233,6 +264,17 @@ class ValveCylinder:
         (naming the drive and variable) for non-finite inputs, ``h <= 0``, ``x`` outside the
         stroke or a negative supply pressure; the state is then unchanged.
         """
+        try:  # fast path: every input a finite number in range (NaN fails every comparison)
+            ok = (_FMIN <= u <= _FMAX and 0.0 <= p_s <= self._pmax
+                  and -1e-9 <= x <= self.stroke + 1e-9 and _FMIN <= v <= _FMAX
+                  and 0.0 < h <= _FMAX and (t is None or _FMIN <= t <= _FMAX))
+        except TypeError:
+            ok = False
+        if ok:
+            if t is not None:
+                self.time = float(t)
+            self._step(100.0 if u > 100.0 else (-100.0 if u < -100.0 else u), p_s, x, v, h)
+            return
         name = self.name
         u = _finite(name, "command u", u)
         p_s = _finite(name, "supply pressure p_s", p_s)
@@ -268,7 +310,21 @@ class ValveCylinder:
             return hist[0][1]
         return self._u0
 
+    def _delayed_commands(self, t0: float, hs: float, n: int):
+        """The delayed command of each of the ``n`` sub-steps from ``t0`` (:meth:`_delayed` of
+        each start), as one float when they are all the same (the usual case)."""
+        first = self._delayed(t0)
+        hist = self._hist
+        td_last = t0 + (n - 1) * hs - self.delay + 1e-9
+        if (len(hist) < 2 or hist[1][0] > td_last) and (
+                hist[0][0] <= t0 - self.delay + 1e-9 or hist[0][0] > td_last):
+            return first   # no command changes between the first and the last sub-step
+        return [first] + [self._delayed(t0 + k * hs) for k in range(1, n)]
+
     def _step(self, u: float, p_s: float, x: float, v: float, h: float) -> None:
+        if self._lib is not None:
+            self._step_native(u, p_s, x, v, h)
+            return
         n = max(1, math.ceil(h / self.h_max - 1e-9))
         hs = h / n
         ad, bd = self._disc_for(hs)
@@ -363,18 +419,48 @@ class ValveCylinder:
             p_a, p_b = pa_new, pb_new
         if not (_FMIN <= p_a <= _FMAX and _FMIN <= p_b <= _FMAX
                 and all(_FMIN <= a <= _FMAX for a in s)):
-            raise FloatingPointError(f"drive {self.name}: step produced a non-finite state "
-                                     f"(p_a {p_a!r}, p_b {p_b!r}, spool {s!r}); not taken")
+            self._refuse(p_a, p_b, s)
+        self._finish(s, p_a, p_b, t0 + h, h, vol_s, vol_t, vol_c, impulse)
+
+    def _refuse(self, p_a, p_b, s):
+        raise FloatingPointError(f"drive {self.name}: step produced a non-finite state "
+                                 f"(p_a {p_a!r}, p_b {p_b!r}, spool {s!r}); not taken")
+
+    def _finish(self, s, p_a, p_b, t, h, vol_s, vol_t, vol_c, impulse) -> None:
         self.spool = s
         self.p_a, self.p_b = p_a, p_b
-        self.time = t0 + h
-        xv = s[ix]
+        self.time = t
+        xv = s[self._ix]
         self.x_v = 100.0 if xv > 100.0 else (-100.0 if xv < -100.0 else xv)
-        self.force = p_a * aa - p_b * ab
+        self.force = p_a * self.area_a - p_b * self.area_b
         self.force_mean = impulse / h
         self.q_s = vol_s / h
         self.q_t = vol_t / h
         self.compressed_volume_change = vol_c
+
+    def _step_native(self, u: float, p_s: float, x: float, v: float, h: float) -> None:
+        """:meth:`_step` in ``bh_drive_step`` (kernels.c): the same operations in C."""
+        if h != self._plan_h:
+            n = max(1, math.ceil(h / self.h_max - 1e-9))
+            hs = h / n
+            ad, bd = self._disc_for(hs)
+            self._plan = (n, hs, self._lib.block(ad), self._lib.block(bd + (0.0,)))
+            self._plan_h = h
+        n, hs, ad, bd = self._plan
+        t0 = self.time
+        if self.delay > 0.0:
+            self._hist.append((t0, u))
+            uk = self._delayed_commands(t0, hs, n)
+        else:
+            uk = u
+        s = self.spool
+        (bad, vol_s, vol_t, vol_c, impulse, s0, s1, s2, p_a, p_b) = self._lib.drive_step(
+            self._cpar, ad, bd, s[0], s[1], s[2] if self.n_spool == 3 else 0.0,
+            self.p_a, self.p_b, uk, n, hs, p_s, x, v)
+        s = [s0, s1, s2] if self.n_spool == 3 else [s0, s1]
+        if bad:
+            self._refuse(p_a, p_b, s)
+        self._finish(s, p_a, p_b, t0 + h, h, vol_s, vol_t, vol_c, impulse)
 
     # ------------------------------------------------------------------ continuous form
     @property

@@ -18,7 +18,9 @@ stability.
 The load flow drawn by the drives is an input held over the step.
 
 The continuous right-hand side :meth:`PowerUnit.derivatives` is the same model for the monolithic
-reference simulation.
+reference simulation. The sub-step loop also exists as a line-by-line C transcription
+(``bh_pump_step`` in ``components/kernels.c``, :mod:`components.native`), used when
+available: the same results to the last bit.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import math
 
 import numpy as np
 
+from . import native as _native
 from .errors import InputRangeError
 from .fluid import BulkModulus
 from .parameters.hydraulics import PowerUnitParams
@@ -68,7 +71,8 @@ class PowerUnit:
     step), ``swash`` (clipped to [0, 1]).
     """
 
-    def __init__(self, params: PowerUnitParams | None = None, *, h_max: float = DEFAULT_H_MAX):
+    def __init__(self, params: PowerUnitParams | None = None, *, h_max: float = DEFAULT_H_MAX,
+                 native: bool | None = None):
         params = PowerUnitParams() if params is None else params
         if not isinstance(params, PowerUnitParams):
             raise TypeError(f"params must be PowerUnitParams, got {params!r}")
@@ -88,6 +92,14 @@ class PowerUnit:
         self.z = 0.0
         self.q_pump = 0.0
         self.swash = 0.0
+        self._lib = _native.select(native)
+        self._plan_h = None      # step size of _plan: (n, hs, ZOH block) for the compiled step
+        self._block_of = None    # the parameters the compiled block was made from
+
+    @property
+    def native(self) -> bool:
+        """Whether this unit steps with the compiled kernel (:mod:`components.native`)."""
+        return self._lib is not None
 
     def initialize(self, *, p_s: float | None = None, q_load: float = 0.0) -> None:
         """Start in equilibrium at ``p_s`` (default ``p_cmd``), delivering ``q_load`` + leakage."""
@@ -134,16 +146,54 @@ class PowerUnit:
             raise InputRangeError(f"power unit: step size h must be > 0, got {h!r}")
         self._step(q_load, h)
 
-    def _step(self, q_load: float, h: float) -> None:
-        n = max(1, math.ceil(h / self.h_max - 1e-9))
-        hs = h / n
+    def _step_native(self, q_load: float, h: float) -> None:
+        """:meth:`_step` in ``bh_pump_step`` (kernels.c): the same operations in C."""
+        lib = self._lib
+        p = self.params
+        if p is not self._block_of:   # p_cmd is tunable: the block follows the parameters
+            b = self._beta
+            self._block = lib.block([p.k_p, p.k_i, p.p_cmd, p.c_leak, p.relief_conductance,
+                                     p.p_relief, p.p_ceiling, self.q_max, p.v_control,
+                                     b._a, b._inv_bf, b._inv_c, b._c, b._p0, b._pmin])
+            self._block_of = p
+        if h != self._plan_h:
+            n = max(1, math.ceil(h / self.h_max - 1e-9))
+            hs = h / n
+            self._plan = (n, hs, lib.block(self._disc_for(hs)))
+            self._plan_h = h
+        n, hs, d = self._plan
+        bad, ps, al, ad_, z, vol_pump = lib.pump_step(self._block, d, self.p_s, self.alpha,
+                                                      self.alpha_dot, self.z, q_load, n, hs)
+        if bad:
+            self._refuse(ps, al)
+        self._finish(ps, al, ad_, z, vol_pump, h)
+
+    def _refuse(self, ps, al):
+        raise FloatingPointError(f"power unit: step produced a non-finite state "
+                                 f"(p_s {ps!r}, swash {al!r}); not taken")
+
+    def _finish(self, ps, al, ad_, z, vol_pump, h) -> None:
+        self.p_s, self.alpha, self.alpha_dot, self.z = ps, al, ad_, z
+        self.q_pump = vol_pump / h
+        self.swash = 0.0 if al < 0.0 else (1.0 if al > 1.0 else al)
+
+    def _disc_for(self, hs: float) -> tuple[float, ...]:
+        """``(a00, a01, a10, a11, b0, b1)`` of the swash plate's ZOH over ``hs``."""
         key = round(hs, 15)
         d = self._disc.get(key)
         if d is None:
             ad, bd = discretise(self._a, self._b, hs)
             d = (*ad.ravel().tolist(), *bd.tolist())
             self._disc[key] = d
-        a00, a01, a10, a11, b0, b1 = d
+        return d
+
+    def _step(self, q_load: float, h: float) -> None:
+        if self._lib is not None:
+            self._step_native(q_load, h)
+            return
+        n = max(1, math.ceil(h / self.h_max - 1e-9))
+        hs = h / n
+        a00, a01, a10, a11, b0, b1 = self._disc_for(hs)
         p = self.params
         kp, ki, pcmd = p.k_p, p.k_i, p.p_cmd
         cl, g, prel, pmax = p.c_leak, p.relief_conductance, p.p_relief, p.p_ceiling
@@ -173,11 +223,8 @@ class PowerUnit:
                 z = 0.0 if z < 0.0 else (1.0 if z > 1.0 else z)
             vol_pump += q_p * hs
         if not all(math.isfinite(a) for a in (ps, al, ad_, z, vol_pump)):
-            raise FloatingPointError(f"power unit: step produced a non-finite state "
-                                     f"(p_s {ps!r}, swash {al!r}); not taken")
-        self.p_s, self.alpha, self.alpha_dot, self.z = ps, al, ad_, z
-        self.q_pump = vol_pump / h
-        self.swash = 0.0 if al < 0.0 else (1.0 if al > 1.0 else al)
+            self._refuse(ps, al)
+        self._finish(ps, al, ad_, z, vol_pump, h)
 
     # ------------------------------------------------------------------ continuous form
     n_states = 4

@@ -24,8 +24,9 @@ ROS2 is second order for *any* matrix ``J``, and L-stable when ``J`` is the exac
 needs one more solve with ``M(x2)``. The cost is therefore bounded: two evaluations of
 ``M, h, G`` and three 4x4 Cholesky solves per sub-step, all in plain floats (no numpy in the hot
 loop), and twice that in a sub-step that reaches an end stop (it is recomputed with the stop's
-stiffness in the implicit matrix, see :func:`ros2_step`). About 54 us per 1 ms step
-(``benchmarks/bench_mechanics.py``).
+stiffness in the implicit matrix, see :func:`ros2_step`). About 80 us per 1 ms step in Python,
+3 us in its compiled transcription (``components/kernels.c``, the same results to the last bit;
+``benchmarks/bench_mechanics.py``).
 
 Why not explicit RK4: with ``c2 = 2 mm/s`` the friction time constant of the extender is
 ``362 kg / 3.7e6 N s/m = 0.1 ms`` and the end-stop period 0.4 ms, which would need 10-20
@@ -44,6 +45,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from .. import native as _native
 from ..errors import InputRangeError
 from ..parameters.mechanics import ArmParams
 from ..parameters.names import CYLINDERS
@@ -67,6 +69,28 @@ class ArmModel:
                            for hi in params.stop_upper)
         self.valid = params.valid_range
         self.max_substep = params.integration.max_substep
+        self._blocks: dict[int, object] = {}
+
+    def block(self, lib):
+        """The constants in the layout of ``kernels.c`` (``A_*``), as a block of ``lib``."""
+        key = id(lib)
+        b = self._blocks.get(key)
+        if b is None:
+            dm, km = self.dm, self.dm.km
+            values = [km.k1, km.c1, km.psi1, km.k2, km.c2, km.psi2, *km.dmin, km.a1, km.a4,
+                      km.h2_k, km.h2_c, km.h3_off, km.fo_k, km.fo_c, km.p31_k, km.p31_c,
+                      km.p32_k, km.p32_c, km.th4_off,
+                      dm.m1, dm.m2, dm.m3, dm.m4, dm.u1, dm.w1, dm.cm2, dm.cm3x, dm.cm3y,
+                      *dm.cx, *dm.cy, dm.I1, dm.I23, dm.I4, dm.g]
+            for fc in self.fric:
+                values.extend(fc)
+            for st in self.stops:
+                values.extend(st)
+            for lo_hi in self.valid:
+                values.extend(lo_hi)
+            values.append(_GAMMA)
+            b = self._blocks[key] = (lib, lib.block([float(a) for a in values]))
+        return b[1]
 
 
 @lru_cache(maxsize=16)
@@ -268,15 +292,23 @@ class Arm:
         Initial strokes (m); default :attr:`DEFAULT_X0`. Checked against the valid range.
     v0 : sequence of 4 floats, optional
         Initial stroke velocities (m/s); default zero.
+    native : bool, optional
+        Step with the compiled kernel (:mod:`components.native`, the same numbers to the last
+        bit) or the Python one; ``None`` (default) takes the compiled one when it is available
+        and ``BACKHOE_NATIVE`` is not 0, ``True`` requires it.
     """
 
     #: default posture: boom 0.3 m, dipper 0.5 m (start of the Chapter 5 dipper trajectories),
     #: extender retracted, bucket 0.3 m
     DEFAULT_X0 = (0.3, 0.5, 0.0, 0.3)
 
-    def __init__(self, params: ArmParams | None = None, x0=None, v0=None):
+    def __init__(self, params: ArmParams | None = None, x0=None, v0=None,
+                 native: bool | None = None):
         self.params = params or ArmParams()
         self._am = arm_model(self.params)
+        self._lib = _native.select(native)
+        self._cam = self._am.block(self._lib) if self._lib is not None else None
+        self._out = None     # outputs() of the present state, when the compiled step made them
         self._x = check_strokes(self.DEFAULT_X0 if x0 is None else x0, self.params,
                                 "initial stroke")
         self._v = (0.0,) * 4 if v0 is None else _check_vec(v0, 4, "initial velocity", "m/s")
@@ -303,6 +335,12 @@ class Arm:
         self._x = check_strokes(s[:4], self.params, "stroke")
         self._v = s[4:]
         self._terms = None
+        self._out = None
+
+    @property
+    def native(self) -> bool:
+        """Whether this arm steps with the compiled kernel."""
+        return self._lib is not None
 
     # ------------------------------------------------------------------ outputs
     def joint_coordinates(self) -> np.ndarray:
@@ -325,6 +363,8 @@ class Arm:
         ``(x0..x3 [m], v0..v3 [m/s], theta1 [rad], theta2 [rad], d3 [m], theta4 [rad],
         tool_x [m], tool_y [m], tool_vx [m/s], tool_vy [m/s])``.
         """
+        if self._out is not None:
+            return self._out
         km = self._am.dm.km
         r = joint_maps(km, *self._x)
         return self._x + self._v + (r[0], r[3], r[6], r[7]) + tool_kernel(km, *self._x, *self._v)
@@ -335,6 +375,9 @@ class Arm:
         ``G`` and ``J_t`` come from the dynamic terms of the present state, which the next
         :meth:`step` starts from: reading the holding forces every step costs nothing extra.
         """
+        if self._lib is not None:
+            return self._lib.arm_holding(self._cam, self._x + self._v, float(f_tool[0]),
+                                         float(f_tool[1]))
         _, _, g, jt = self._current_terms()
         fx, fy = f_tool
         return tuple(g[i] - (jt[i][0] * fx + jt[i][1] * fy) for i in range(4))
@@ -375,14 +418,16 @@ class Arm:
         am = self._am
         n = max(1, math.ceil(h / am.max_substep - 1e-9))
         hs = h / n
+        if self._lib is not None:
+            self._step_native(f, ft, hs, n)
+            return
         x, v = self._x, self._v
         pre = self._terms
         for _ in range(n):
             x, v = ros2_step(am, x, v, f, ft, hs, pre)
             pre = None
         if not all(math.isfinite(a) for a in x + v):
-            raise FloatingPointError(f"arm step produced a non-finite state {x + v} from "
-                                     f"{self._x + self._v} with forces {f}, {ft}")
+            self._refuse(x + v, f, ft)
         valid = am.valid
         if any(not (valid[i][0] <= x[i] <= valid[i][1]) for i in range(4)):
             x = list(x)
@@ -395,4 +440,18 @@ class Arm:
                     x[i], v[i] = hi, min(v[i], 0.0)
             x, v = tuple(x), tuple(v)
         self._x, self._v = x, v
+        self._terms = None
+
+    def _refuse(self, state, f, ft):
+        raise FloatingPointError(f"arm step produced a non-finite state {tuple(state)} from "
+                                 f"{self._x + self._v} with forces {f}, {ft}")
+
+    def _step_native(self, f, ft, hs: float, n: int) -> None:
+        """:meth:`step_unchecked` in ``bh_arm_step`` (kernels.c): the same operations in C."""
+        r = self._lib.arm_step(self._cam, self._x + self._v, (*f, *ft), hs, n)
+        if r[0]:
+            self._refuse(r[1:9], f, ft)
+        self._out = out = r[1:]
+        self._x = out[0:4]
+        self._v = out[4:8]
         self._terms = None
