@@ -35,6 +35,7 @@ from fmus.packaging import (
     PackagingError,
     PythonRuntime,
     compile_binary,
+    compile_kernels,
     inputs_digest,
     package_fmu,
 )
@@ -186,6 +187,7 @@ def _build_set(out, wrappers: dict[str, tuple[Path, tuple[Path, ...]]], force: b
         paths: dict[str, Path] = {}
         with tempfile.TemporaryDirectory(prefix="backhoe_build_") as tmp:
             binary: Path | None = None
+            kernels, no_kernels = None, ""
             for fmu_type, (wrapper, extra) in wrappers.items():
                 digest = inputs_digest(fmu_type, wrapper, runtime, extra)
                 target = out / f"{fmu_type}.fmu"
@@ -196,15 +198,20 @@ def _build_set(out, wrappers: dict[str, tuple[Path, tuple[Path, ...]]], force: b
                 try:
                     if binary is None:
                         binary = compile_binary(Path(tmp) / "pyfmi2.so", compiler_flags)
+                        kernels, no_kernels = compile_kernels(Path(tmp) / "kernels.so")
+                        if kernels is None:
+                            print(f"note: the FMUs get no compiled kernels and will run their "
+                                  f"Python kernels ({no_kernels})", file=sys.stderr)
                     package_fmu(fmu_type, wrapper, fmu_type, target, binary, runtime, digest,
-                                extra)
+                                extra, kernels)
                 except PackagingError as exc:
                     raise BuildError(f"{fmu_type}: {exc}") from None
                 problems = validate(target)
                 if problems:
                     raise BuildError(f"{fmu_type}: fmpy validation failed:\n  "
                                      + "\n  ".join(problems))
-                manifest[fmu_type] = digest
+                # an FMU built without compiled kernels is rebuilt when they can be compiled
+                manifest[fmu_type] = digest if kernels is not None else f"{digest}-python"
                 manifest_file.write_text(json.dumps(manifest, indent=2))
                 say(f"built      {target}")
         ssds = system_files(paths, parameters)

@@ -215,7 +215,23 @@ def _c_string(text: str) -> str:
 
 
 def binary_inputs() -> list[Path]:
-    return [NATIVE / "pyfmi2.c", NATIVE / "bootstrap.py"]
+    from components import native
+
+    return [NATIVE / "pyfmi2.c", NATIVE / "bootstrap.py", native.SOURCE]
+
+
+def compile_kernels(dest: Path) -> tuple[Path | None, str]:
+    """Compile the drive and arm kernels (``components/kernels.c``) for the bundles.
+
+    Returns ``(dest, "")``, or ``(None, reason)`` when they cannot be compiled here (no Python
+    headers, say): the FMUs then run the same physics in Python, only slower.
+    """
+    from components import native
+
+    try:
+        return native.compile_library(Path(dest)), ""
+    except RuntimeError as exc:
+        return None, str(exc)
 
 
 def compile_binary(dest: Path, extra_flags: tuple[str, ...] = ()) -> Path:
@@ -363,11 +379,13 @@ def inputs_digest(fmu_type: str, wrapper: Path, runtime: PythonRuntime,
 
 def package_fmu(fmu_type: str, wrapper: Path, cls: str, dest: Path, binary: Path,
                 runtime: PythonRuntime | None = None, digest: str | None = None,
-                extra: tuple[Path, ...] = ()) -> Path:
+                extra: tuple[Path, ...] = (), kernels: Path | None = None) -> Path:
     """Write the FMU ``dest`` for the slave class ``cls`` of the wrapper file ``wrapper``.
 
     ``binary`` is the compiled :func:`compile_binary` library (the same for every FMU type);
-    ``extra`` are further wrapper modules of ``fmus/`` that ``wrapper`` imports.
+    ``extra`` are further wrapper modules of ``fmus/`` that ``wrapper`` imports; ``kernels`` the
+    compiled :func:`compile_kernels` module, put into the bundle's ``components`` (without it
+    the FMU runs its Python kernels).
     """
     runtime = runtime or PythonRuntime.current()
     wrapper = Path(wrapper).resolve()
@@ -386,6 +404,10 @@ def package_fmu(fmu_type: str, wrapper: Path, cls: str, dest: Path, binary: Path
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_text(rewrite_imports(src.read_text(), package, str(src)))
             modules.append(_module_name(rel))
+        if kernels is not None:
+            from components import native
+
+            shutil.copyfile(kernels, pkg / "components" / native.LIBRARY)
         (pkg / "fmus" / "__init__.py").write_text('"""The FMU\'s slave and its base."""\n')
         modules.append("fmus")
         (pkg / "__init__.py").write_text(_package_init(package, fmu_type, sorted(modules)))
