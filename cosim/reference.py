@@ -91,6 +91,10 @@ class ReferenceSimulation:
         arm's initial strokes ``x0_<cylinder>``); the components are built from them by the
         same functions as the FMUs'. Checked here: a bad name or value raises
         :class:`~components.errors.ParameterError` naming it.
+    native : bool, optional
+        Evaluate the drives and the arm with the compiled kernels (:mod:`components.native`:
+        the same numbers to the last bit, several times faster) or the Python ones; ``None``
+        (default) takes the compiled ones when available and ``BACKHOE_NATIVE`` is not 0.
     """
 
     scenario: Scenario | str
@@ -98,6 +102,7 @@ class ReferenceSimulation:
     tolerances: Tolerances = field(default_factory=Tolerances)
     duration: float | None = None
     parameters: dict | None = None
+    native: bool | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.scenario, str):
@@ -120,9 +125,10 @@ class ReferenceSimulation:
 
         self.pu_params = built("hpu")
         self.hpu = PowerUnit(self.pu_params)
-        self.drives = [ValveCylinder(built(n)) for n in CYLINDERS]
+        self.drives = [ValveCylinder(built(n), native=self.native) for n in CYLINDERS]
         self.arm_params = built("arm")
         self.arm = arm_model(self.arm_params)
+        self._lib = self.drives[0]._lib   # the compiled kernels, or None
         self.load = _LoadODE(sc.load, built("load"))
         x0 = list(sc.initial_strokes(self.trajectory.evaluate(0.0)[0]))
         for i, name in enumerate(POSTURE):
@@ -142,6 +148,10 @@ class ReferenceSimulation:
         self.n_states = n
         self._delays = [int(round(d.delay / SAMPLE_TIME)) for d in self.drives]
         self._u_delayed = [0.0] * 4
+        if self._lib is not None:
+            self._arm_block = self.arm.block(self._lib)
+            self._drive_blocks = [(d._cpar, 8 * sl.start)
+                                  for d, sl in zip(self.drives, self._slices, strict=True)]
 
     @property
     def arm_index(self) -> int:
@@ -170,6 +180,8 @@ class ReferenceSimulation:
 
     def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
         """Time derivative of the whole state with the held (delayed) valve commands."""
+        if self._lib is not None:
+            return self._rhs_native(y)
         dy = np.empty_like(y)
         ix = self._ix
         xs = y[ix:ix + 4].tolist()
@@ -188,6 +200,34 @@ class ReferenceSimulation:
         ft = self.load.force(tool, yl)
         dy[ix:ix + 4] = vs
         dy[ix + 4:ix + 8] = accel_kernel(self.arm, xs, vs, forces, ft)
+        if self.load.n_states:
+            dy[self._il:] = self.load.derivatives(tool, yl)
+        return dy
+
+    def _rhs_native(self, y: np.ndarray) -> np.ndarray:
+        """:meth:`rhs` with the drives, the tool point and the arm in the compiled kernels, on
+        the state's buffer: the same operations in the same order."""
+        lib = self._lib
+        y = np.ascontiguousarray(y, dtype=float)
+        dy = np.empty_like(y)
+        ya, dya = y.ctypes.data, dy.ctypes.data
+        ix = self._ix
+        yl = y.tolist()
+        p_s = yl[0]
+        u = self._u_delayed
+        forces = [0.0] * 4
+        q_s = 0.0
+        for i, (block, offset) in enumerate(self._drive_blocks):
+            forces[i], q = lib.drive_derivatives_into(block, ya + offset, u[i], p_s, yl[ix + i],
+                                                      yl[ix + 4 + i], dya + offset)
+            q_s += q
+        dy[:4] = self.hpu.derivatives(yl[:4], q_s)
+        arm = self._arm_block
+        tool = lib.tool_into(arm, ya + 8 * ix)
+        yl = y[self._il:]
+        ft = self.load.force(tool, yl)
+        dy[ix:ix + 4] = y[ix + 4:ix + 8]
+        lib.arm_accel_into(arm, ya + 8 * ix, *forces, ft[0], ft[1], dya + 8 * (ix + 4))
         if self.load.n_states:
             dy[self._il:] = self.load.derivatives(tool, yl)
         return dy
