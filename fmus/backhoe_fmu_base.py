@@ -364,7 +364,10 @@ class BackhoeSlave(Fmi2Slave):
                 outputs = self._read_outputs(self)
             self.step(t, h)
             values = self._read_outputs(self)
-            if not all(-_MAX <= v <= _MAX for v in values):
+            # one C-speed sum: a NaN or an infinity makes it non-finite (so does an overflow
+            # of finite values, which the check below then clears)
+            total = sum(values)
+            if not -_MAX <= total <= _MAX and not all(-_MAX <= v <= _MAX for v in values):
                 bad = [n for n, v in zip(self._outputs, values, strict=True)
                        if not math.isfinite(v)]
                 if rollback:
