@@ -1,0 +1,347 @@
+"""The compiled kernels (components/kernels.c) against the Python kernels they transcribe.
+
+The claim is strong: the same numbers to the last bit, not "close". Every comparison here is
+``==`` on floats, over long runs that visit every branch of the kernels (command reversals and
+saturation, dead band, relief and anti-cavitation valves, the hard pressure limits, end stops
+on both sides, friction sticking and sliding, the pump's windup guard and relief), and through
+the whole chain: FMUs in the master and the reference simulation. Then the fallbacks: an FMU
+whose compiled module is missing or broken runs its Python kernels and gives the same outputs;
+no compiler, no headers or ``BACKHOE_NATIVE=0`` select the Python kernels, ``BACKHOE_NATIVE=1``
+makes their absence an error that says why.
+"""
+
+import json
+import math
+import os
+import random
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from components import native
+from components.drive import ValveCylinder
+from components.errors import InputRangeError
+from components.mechanics import Arm
+from components.mechanics.integration import accel_kernel, arm_model
+from components.mechanics.kinematics import tool_kernel
+from components.parameters.mechanics import ArmParams
+from components.parameters.names import CYLINDERS
+from components.parameters.settings import arm_from_settings, drive_from_settings
+from components.power_unit import PowerUnit
+
+ROOT = Path(__file__).resolve().parents[1]
+
+needs_kernels = pytest.mark.skipif(native.library() is None, reason=native.status())
+
+
+def test_the_kernels_compile_without_warnings(tmp_path):
+    path = native.compile_library(tmp_path / native.LIBRARY, ("-Werror",))
+    module = native._open(path)
+    assert module.abi_version() == native.ABI_VERSION
+
+
+# ---------------------------------------------------------------------- drives
+def _drive_outputs(d):
+    return (d.get_state(), d.force, d.force_mean, d.q_s, d.q_t, d.x_v,
+            d.compressed_volume_change)
+
+
+@needs_kernels
+@pytest.mark.parametrize("name", CYLINDERS)
+@pytest.mark.parametrize("h_max,steps", [(0.25e-3, (1e-3,)), (0.4e-3, (1e-3, 0.3e-3, 2.5e-3))])
+def test_drive_steps_are_bit_identical(name, h_max, steps):
+    """Reversals, saturated and dead-band commands, supply dips, a piston driven against a
+    locked load (relief) and pulled (cavitation), mixed step sizes; with the command delays."""
+    params = drive_from_settings(name, command_delay=0.003 if name == "dipper" else 0.0)
+    a = ValveCylinder(params, h_max=h_max, native=False)
+    b = ValveCylinder(params, h_max=h_max, native=True)
+    assert b.native and not a.native
+    stroke = a.stroke
+    for d in (a, b):
+        d.initialize(p_s=180e5, x=0.4 * stroke, force=2e4, u=5.0)
+    rnd = random.Random(hash(name) & 0xFFFF)
+    t = 0.0
+    relief = cavitation = False
+    for k in range(2500):
+        if k % 40 == 0:
+            u = rnd.choice([rnd.uniform(-130.0, 130.0), 0.0, rnd.uniform(-3.0, 3.0), 100.0])
+        h = steps[k % len(steps)]
+        x = stroke * (0.5 + 0.3 * math.sin(0.7 * t))
+        v = stroke * 0.3 * 0.7 * math.cos(0.7 * t)
+        if 800 <= k < 1000:
+            v = -0.4   # driven in against the command: chamber A is compressed
+        if 1200 <= k < 1400:
+            v = 0.6    # pulled out: chamber A cavitates
+        p_s = 180e5 + rnd.uniform(-30e5, 30e5) if k % 7 else 0.0
+        for d in (a, b):
+            d.step(u, p_s, x, v, h, t)
+        assert _drive_outputs(a) == _drive_outputs(b), f"step {k}"
+        relief = relief or max(a.p_a, a.p_b) > params.p_relief
+        cavitation = cavitation or min(a.p_a, a.p_b) < params.p_anticavitation
+        t += h
+    assert relief and cavitation   # both valves were exercised
+
+
+@needs_kernels
+def test_drive_state_round_trips_between_the_kernels():
+    a = ValveCylinder("boom", native=False)
+    b = ValveCylinder("boom", native=True)
+    for d in (a, b):
+        d.initialize(p_s=180e5, x=0.2, force=-4e4)
+    for k in range(30):
+        a.step(40.0 if k < 15 else -20.0, 180e5, 0.2, 0.0, 1e-3)
+    b.set_state(a.get_state())
+    for k in range(200):
+        for d in (a, b):
+            d.step(-30.0 if k % 50 < 25 else 60.0, 175e5, 0.2 + 1e-4 * k, 0.1, 1e-3)
+        assert _drive_outputs(a) == _drive_outputs(b)
+
+
+@needs_kernels
+def test_drive_derivatives_are_bit_identical():
+    lib = native.library()
+    rnd = random.Random(5)
+    for name in CYLINDERS:
+        d = ValveCylinder(name, native=True)
+        for _ in range(2000):
+            y = [rnd.uniform(-120.0, 120.0) for _ in range(d.n_spool)]
+            y[0] = rnd.choice([y[0], 0.0, 0.5])
+            y += [rnd.uniform(-5e5, 300e5), rnd.uniform(-5e5, 300e5)]
+            args = (rnd.uniform(-100, 100), rnd.uniform(0, 210e5),
+                    rnd.uniform(-0.01, d.stroke + 0.01), rnd.uniform(-1, 1))
+            dy_py, f_py, q_py = d.derivatives_and_outputs(y, *args)
+            yc = np.array(y)
+            dy = np.empty_like(yc)
+            f, q = lib.drive_derivatives_into(d._cpar, yc.ctypes.data, *args, dy.ctypes.data)
+            assert dy.tolist() == dy_py and (f, q) == (f_py, q_py)
+
+
+# ---------------------------------------------------------------------- arm
+def _arm_outputs(arm, ft):
+    return arm.get_state(), arm.outputs(), arm.holding_forces(ft)
+
+
+@needs_kernels
+@pytest.mark.parametrize("substep", [1e-3, 0.4e-3])
+def test_arm_steps_are_bit_identical(substep):
+    """Random force steps around the holding forces, large enough to drive every cylinder
+    into both end stops, with tool forces; 1 ms and sub-stepped."""
+    params = arm_from_settings(substep)
+    a = Arm(params, native=False)
+    b = Arm(params, native=True)
+    rnd = random.Random(11)
+    hold = a.holding_forces((0.0, -3000.0))
+    lo_hit = [False] * 4
+    hi_hit = [False] * 4
+    stops = arm_model(params).stops
+    for k in range(3000):
+        if k % 700 == 0:   # alternately in and out, hard enough to reach the stops
+            sign = 1.0 if (k // 700) % 2 else -1.0
+            f = tuple(hv + sign * rnd.uniform(8e4, 1.5e5) for hv in hold)
+        ft = (rnd.uniform(-500.0, 500.0), rnd.uniform(-6000.0, 0.0))
+        for arm in (a, b):
+            arm.step_unchecked(f, ft, 1e-3)
+        assert _arm_outputs(a, ft) == _arm_outputs(b, ft), f"step {k}"
+        for i, xi in enumerate(a.get_state()[:4]):
+            lo_hit[i] |= xi < stops[i][0]
+            hi_hit[i] |= xi > stops[i][1]
+    assert all(lo_hit) and sum(hi_hit) >= 2   # every lower stop and upper stops reached
+
+
+@needs_kernels
+def test_a_non_finite_arm_step_is_refused_alike():
+    a, b = Arm(native=False), Arm(native=True)
+    errors = []
+    for arm in (a, b):
+        with pytest.raises(FloatingPointError) as exc:
+            arm.step_unchecked((1e308, -1e308, 1e308, 1e308), (0.0, 0.0), 1e-3)
+        errors.append(str(exc.value))
+        assert arm.get_state() == Arm().get_state()   # not taken
+    assert errors[0] == errors[1]
+
+
+@needs_kernels
+def test_arm_accelerations_and_tool_point_are_bit_identical():
+    lib = native.library()
+    am = arm_model(ArmParams())
+    block = am.block(lib)
+    rnd = random.Random(7)
+    for _ in range(3000):
+        x = [rnd.uniform(lo - 0.002, hi + 0.002) for lo, hi in am.valid]
+        v = [rnd.uniform(-0.5, 0.5) for _ in range(4)]
+        f = [rnd.uniform(-2e5, 2e5) for _ in range(4)]
+        ft = (rnd.uniform(-1e4, 1e4), rnd.uniform(-1e4, 1e4))
+        xv = np.array(x + v)
+        acc = np.empty(4)
+        lib.arm_accel_into(block, xv.ctypes.data, *f, *ft, acc.ctypes.data)
+        assert tuple(acc.tolist()) == accel_kernel(am, x, v, f, ft)
+        assert lib.tool_into(block, xv.ctypes.data) == tool_kernel(am.dm.km, *x, *v)
+
+
+# ---------------------------------------------------------------------- power unit
+@needs_kernels
+def test_power_unit_steps_are_bit_identical():
+    """Load steps that saturate the swash plate both ways (windup guard), a flow pushed back
+    into the supply (relief), a set-point change (the block follows p_cmd), mixed steps."""
+    a, b = PowerUnit(native=False), PowerUnit(native=True)
+    for u in (a, b):
+        u.initialize(q_load=1e-4)
+    rnd = random.Random(3)
+    relief = False
+    saturated = set()
+    for k in range(4000):
+        if k % 50 == 0:
+            q = rnd.choice([rnd.uniform(0.0, 3e-3), 5e-3, -2e-3, 0.0])
+        if k == 2000:
+            for u in (a, b):
+                u.params = u.params.replace(p_cmd=150e5)
+        h = (1e-3, 0.3e-3, 1.7e-3)[k % 3]
+        for u in (a, b):
+            u.step(q, h)
+        assert a.get_state() == b.get_state(), f"step {k}"
+        relief = relief or a.p_s > a.params.p_relief
+        if a.swash in (0.0, 1.0):
+            saturated.add(a.swash)
+    assert relief and saturated == {0.0, 1.0}
+
+
+# ---------------------------------------------------------------------- whole runs
+@needs_kernels
+def test_reference_runs_are_bit_identical():
+    from cosim.reference import ReferenceSimulation
+
+    runs = [ReferenceSimulation("abrupt", "3smc", duration=0.15, native=n).run()
+            for n in (False, True)]
+    assert not runs[0].error and not runs[1].error
+    for key, col in runs[0].data.items():
+        assert np.array_equal(col, runs[1].data[key], equal_nan=True), key
+
+
+@needs_kernels
+@pytest.mark.fmu
+def test_cosimulations_are_bit_identical(built, monkeypatch):
+    from cosim.engine import run_cosim
+
+    runs = {}
+    for mode in ("0", "1"):
+        monkeypatch.setenv("BACKHOE_NATIVE", mode)
+        runs[mode] = run_cosim("progressive", "vff-pi-hp", duration=0.4, ssp=built.ssp)
+        assert runs[mode].error is None
+    for key, col in runs["0"].data.items():
+        assert np.array_equal(col, runs["1"].data[key], equal_nan=True), key
+
+
+# ---------------------------------------------------------------------- fallbacks
+def _rezip(src: Path, dest: Path, replace=None) -> Path:
+    """``src`` rewritten with the compiled kernels dropped (``replace=None``) or replaced."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
+        for item in zin.infolist():
+            if item.filename.endswith(native.LIBRARY):
+                if replace is not None:
+                    zout.writestr(item, replace)
+                continue
+            zout.writestr(item, zin.read(item))
+    return dest
+
+
+_RUN_FMU = r"""
+import json, sys
+from fmpy import simulate_fmu
+r = simulate_fmu(sys.argv[1], start_values={"drive": "dipper", "u": 30.0, "x": 0.3,
+                 "f_hold": 1e4, "p_s": 180e5}, stop_time=0.2, step_size=1e-3,
+                 output=["p_a", "p_b", "f_mean", "q_s", "x_v"])
+print(json.dumps([list(map(float, row)) for row in r]))
+"""
+
+
+@pytest.mark.fmu
+def test_an_fmu_without_or_with_a_broken_compiled_module_runs_its_python_kernels(built,
+                                                                                  tmp_path):
+    fmu = built.fmus["ValveCylinder"]
+    with zipfile.ZipFile(fmu) as z:
+        assert any(n.endswith(native.LIBRARY) for n in z.namelist())
+    variants = {"bundled": fmu,
+                "missing": _rezip(fmu, tmp_path / "missing.fmu"),
+                "broken": _rezip(fmu, tmp_path / "broken.fmu", b"\x7fELF not a library")}
+    env = {k: v for k, v in os.environ.items() if k != "BACKHOE_NATIVE"}
+    out = {}
+    for name, path in variants.items():
+        proc = subprocess.run([sys.executable, "-c", _RUN_FMU, str(path)], env=env,
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        out[name] = json.loads(proc.stdout)
+    assert out["missing"] == out["bundled"] == out["broken"]
+
+
+_STATUS = r"""
+import json
+from components import native
+from components.drive import ValveCylinder
+d = ValveCylinder("dipper")
+print(json.dumps({"status": native.status(), "native": d.native}))
+"""
+
+
+def _status(tmp_path, **env):
+    base = {k: v for k, v in os.environ.items() if k not in ("BACKHOE_NATIVE", "CC")}
+    base.update(BACKHOE_COSIM_KERNELS=str(tmp_path / "kernels"), **env)
+    return subprocess.run([sys.executable, "-c", _STATUS], env=base, capture_output=True,
+                          text=True, timeout=120, cwd=ROOT)
+
+
+def test_without_a_compiler_the_python_kernels_run(tmp_path):
+    proc = _status(tmp_path, CC="false")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["native"] is False and "compiling kernels.c failed" in doc["status"]
+
+
+def test_required_kernels_that_cannot_be_built_are_an_error_that_says_why(tmp_path):
+    proc = _status(tmp_path, CC="false", BACKHOE_NATIVE="1")
+    assert proc.returncode != 0
+    assert "NativeUnavailable" in proc.stderr and "compiling kernels.c failed" in proc.stderr
+
+
+def test_native_0_selects_the_python_kernels_and_a_bad_value_is_named(tmp_path):
+    proc = _status(tmp_path, BACKHOE_NATIVE="0")
+    assert json.loads(proc.stdout) == {"status": "Python kernels (BACKHOE_NATIVE=0)",
+                                       "native": False}
+    proc = _status(tmp_path, BACKHOE_NATIVE="fast")
+    assert proc.returncode != 0 and "BACKHOE_NATIVE='fast'" in proc.stderr
+
+
+@needs_kernels
+def test_compiled_on_first_use_into_the_cache(tmp_path):
+    proc = _status(tmp_path)
+    doc = json.loads(proc.stdout)
+    assert doc["native"] is True
+    assert str(tmp_path / "kernels" / native.digest() / native.LIBRARY) in doc["status"]
+
+
+def test_explicit_native_true_without_kernels_is_refused(monkeypatch):
+    monkeypatch.setenv("BACKHOE_NATIVE", "0")
+    with pytest.raises(native.NativeUnavailable, match="BACKHOE_NATIVE=0"):
+        ValveCylinder("dipper", native=True)
+    assert ValveCylinder("dipper").native is False
+    with pytest.raises(InputRangeError):   # the checks do not depend on the kernels
+        ValveCylinder("dipper").step(math.nan, 1e7, 0.1, 0.0, 1e-3)
+
+
+@pytest.mark.fmu
+def test_a_build_without_python_headers_makes_python_fmus_and_rebuilds_them_later(
+        tmp_path, monkeypatch, capsys):
+    from cosim.build import build_all
+
+    monkeypatch.setattr(native, "_python_include", lambda: tmp_path / "no-headers")
+    build_all(tmp_path / "b", quiet=True)
+    assert "no Python headers" in capsys.readouterr().err
+    with zipfile.ZipFile(tmp_path / "b" / "ValveCylinder.fmu") as z:
+        assert not any(n.endswith(native.LIBRARY) for n in z.namelist())
+    monkeypatch.undo()
+    build_all(tmp_path / "b", quiet=True)   # now with headers: rebuilt with the kernels
+    with zipfile.ZipFile(tmp_path / "b" / "ValveCylinder.fmu") as z:
+        assert any(n.endswith(native.LIBRARY) for n in z.namelist())
