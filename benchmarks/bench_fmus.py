@@ -2,13 +2,15 @@
 one getReal of all outputs after each step (what a master does per FMU per step).
 
 Run: ``python benchmarks/bench_fmus.py [--build-dir DIR]`` (builds the FMUs when missing). Prints
-the best of three repeats of 3000 steps; targets: ValveCylinder <= 40 us, BackhoeMechanics
-<= 120 us, the others <= 20 us.
+the best of three repeats of 3000 steps, with the Python kernels (``BACKHOE_NATIVE=0`` while the
+FMU is initialised) and with the compiled ones, in turn; targets: ValveCylinder <= 40 us,
+BackhoeMechanics <= 120 us, the others <= 20 us.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -33,9 +35,11 @@ INIT = {
 }
 
 
-def bench(path: Path, fmu_type: str) -> float:
-    f = Fmu(path, f"bench_{fmu_type}")
+def bench(path: Path, fmu_type: str, kernels: str) -> float:
+    os.environ["BACKHOE_NATIVE"] = kernels   # read when the FMU builds its model
+    f = Fmu(path, f"bench_{fmu_type}_{kernels}")
     f.init(**INIT[fmu_type])
+    os.environ.pop("BACKHOE_NATIVE")
     ins = [v for v in f.md.modelVariables if v.causality == "input"]
     outs = [v.valueReference for v in f.md.modelVariables if v.causality == "output"]
     in_vrs = [v.valueReference for v in ins]
@@ -64,10 +68,10 @@ def main(argv=None) -> None:
                     help="build folder (default: the package's default build folder)")
     args = ap.parse_args(argv)
     paths = build_all(args.build_dir, quiet=True)
-    print(f"{'FMU':<22}{'us per doStep':>14}{'target':>9}")
+    print(f"{'us per doStep':<22}{'Python':>9}{'compiled':>10}{'target':>8}")
     for fmu_type in INIT:
-        us = bench(paths[fmu_type], fmu_type)
-        print(f"{fmu_type:<22}{us:>14.1f}{TARGET.get(fmu_type, 20.0):>9.0f}")
+        us = [bench(paths[fmu_type], fmu_type, k) for k in ("0", "1")]
+        print(f"{fmu_type:<22}{us[0]:>9.1f}{us[1]:>10.1f}{TARGET.get(fmu_type, 20.0):>8.0f}")
 
 
 if __name__ == "__main__":

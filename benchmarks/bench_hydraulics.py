@@ -1,7 +1,8 @@
-"""Microseconds per 1 ms step of each drive and of the power unit (pure Python).
+"""Microseconds per 1 ms step of each drive and of the power unit, Python and compiled kernels.
 
 Run: ``python benchmarks/bench_hydraulics.py``. Prints the best of five repeats of 5000 steps
-(the minimum is the least disturbed by other load on a shared machine).
+(the minimum is the least disturbed by other load on a shared machine), with the Python kernels
+and with the compiled ones (components/native.py), timed in turn.
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from __future__ import annotations
 import math
 import timeit
 
+from components import native
 from components.drive import ValveCylinder
 from components.parameters.hydraulics import BAR
 from components.parameters.names import CYLINDERS
@@ -17,8 +19,8 @@ from components.power_unit import PowerUnit
 N = 5000
 
 
-def bench_drive(name: str) -> float:
-    d = ValveCylinder(name)
+def bench_drive(name: str, compiled: bool) -> float:
+    d = ValveCylinder(name, native=compiled)
     d.initialize(p_s=200 * BAR, x=0.3, force=-2e4)
     cmds = [40.0 * math.sin(2 * math.pi * 0.5 * k * 1e-3) for k in range(N)]
 
@@ -29,8 +31,8 @@ def bench_drive(name: str) -> float:
     return min(timeit.repeat(run, number=1, repeat=5)) / N * 1e6
 
 
-def bench_power_unit() -> float:
-    unit = PowerUnit()
+def bench_power_unit(compiled: bool) -> float:
+    unit = PowerUnit(native=compiled)
     unit.initialize()
     loads = [1e-3 * (1 + math.sin(k * 1e-3)) for k in range(N)]
 
@@ -42,12 +44,15 @@ def bench_power_unit() -> float:
 
 
 def main() -> None:
-    print(f"{'model':<26}{'us per 1 ms step':>18}")
+    modes = (False, True) if native.library() is not None else (False,)
+    print(native.status())
+    print(f"{'us per 1 ms step':<26}" + "".join(f"{'compiled' if m else 'Python':>10}"
+                                                for m in modes))
     for name in CYLINDERS:
-        d = ValveCylinder(name)
+        d = ValveCylinder(name, native=False)
         label = f"drive {name} ({d.params.valve.name})"
-        print(f"{label:<26}{bench_drive(name):>18.1f}")
-    print(f"{'power unit':<26}{bench_power_unit():>18.1f}")
+        print(f"{label:<26}" + "".join(f"{bench_drive(name, m):>10.1f}" for m in modes))
+    print(f"{'power unit':<26}" + "".join(f"{bench_power_unit(m):>10.1f}" for m in modes))
 
 
 if __name__ == "__main__":

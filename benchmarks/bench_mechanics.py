@@ -1,6 +1,7 @@
 """Speed of the arm mechanics: microseconds per 1 ms Arm.step (and the other kernels).
 
-Run: ``python benchmarks/bench_mechanics.py`` (prints; never asserts timings).
+Run: ``python benchmarks/bench_mechanics.py`` (prints; never asserts timings). The arm's step
+is timed with the Python kernels and with the compiled ones (components/native.py) in turn.
 The arm holds a posture under its gravity forces plus a moving dipper force, so friction
 passes through its smooth zone and the cylinders move (about 0.1 m/s), like in the scenarios.
 """
@@ -16,6 +17,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from components.loads import ChainLoad, PalletLoad  # noqa: E402
 from components.mechanics import Arm, arm_model, arm_rhs, gravity_cylinder_forces  # noqa: E402
+from components.native import library as native_library  # noqa: E402
+from components.native import status as native_status  # noqa: E402
 from components.parameters.mechanics import ArmParams  # noqa: E402
 
 
@@ -35,13 +38,13 @@ def main() -> None:
     forces = [tuple(float(gi) + (2.5e4 * math.sin(2 * math.pi * k / 1000) if i == 1 else 0.0)
                     for i, gi in enumerate(g)) for k in range(1000)]
 
-    def arm_steps(n):
-        arm = Arm(params, x0=x0)
+    def arm_steps(n, native=False):
+        arm = Arm(params, x0=x0, native=native)
         for k in range(n):
             arm.step(forces[k % 1000], (0.0, -500.0))
 
-    def arm_steps_unchecked(n):
-        arm = Arm(params, x0=x0)
+    def arm_steps_unchecked(n, native=False):
+        arm = Arm(params, x0=x0, native=native)
         for k in range(n):
             arm.step_unchecked(forces[k % 1000], (0.0, -500.0), 1e-3)
 
@@ -64,9 +67,13 @@ def main() -> None:
         for _ in range(n):
             load.force(3.0, 1.0, 0.0, 0.05)
 
-    print(f"python {sys.version.split()[0]}")
-    print(f"Arm.step (1 ms, checked)        : {_best_of(arm_steps, 3000):7.1f} us/step")
-    print(f"Arm.step_unchecked (1 ms)       : {_best_of(arm_steps_unchecked, 3000):7.1f} us/step")
+    print(f"python {sys.version.split()[0]}; {native_status()}")
+    for native in (False, True) if native_library() is not None else (False,):
+        what = "compiled" if native else "Python"
+        print(f"Arm.step (1 ms, checked), {what:<8}: "
+              f"{_best_of(lambda n, m=native: arm_steps(n, m), 3000):7.1f} us/step")
+        print(f"Arm.step_unchecked, {what:<8}      : "
+              f"{_best_of(lambda n, m=native: arm_steps_unchecked(n, m), 3000):7.1f} us/step")
     print(f"arm_rhs (numpy in/out)          : {_best_of(rhs_calls, 3000):7.1f} us/call")
     print(f"PalletLoad force+step (1 ms)    : {_best_of(pallet_steps, 3000):7.1f} us/step")
     print(f"ChainLoad.force                 : {_best_of(chain_calls, 3000):7.1f} us/call")

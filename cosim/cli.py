@@ -189,6 +189,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="alternating runs of the co-simulation and the floor (best counts)")
     b.add_argument("--no-libcosim", action="store_true", help="skip the libcosim run")
     b.add_argument("--no-reference", action="store_true", help="skip the reference run")
+    b.add_argument("--reference-python", action="store_true",
+                   help="also run the reference with the Python kernels (slow)")
+    b.add_argument("--baseline", type=Path, default=None, metavar="DIR_OR_SSP",
+                   help="also alternate the system file of another build (before/after)")
 
     v = sub.add_parser("verify", help="open-loop valve step tests of section 3.2 beside the "
                                       "thesis' Figures 3.8-3.13")
@@ -424,7 +428,8 @@ def main(argv: list[str] | None = None) -> int:
 
         doc = run_bench(args.out, duration=args.duration, build_dir=args.build_dir,
                         repeats=max(1, args.repeats), libcosim=not args.no_libcosim,
-                        reference=not args.no_reference)
+                        reference=not args.no_reference, baseline=args.baseline,
+                        reference_python=args.reference_python)
         print(format_bench(doc))
         print(f"\nwritten {(args.out / 'bench.json').resolve()}")
         return 0
