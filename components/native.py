@@ -40,6 +40,8 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
+from .cache import cache_folder
+
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "kernels.c"
 MODULE = "_bhkernels"
@@ -76,11 +78,7 @@ def _mode() -> str:
 
 def cache_dir() -> Path:
     """Folder of the kernels compiled on first use (see the module docstring)."""
-    env = os.environ.get("BACKHOE_COSIM_KERNELS")
-    if env:
-        return Path(env).expanduser()
-    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(cache) / "backhoe-cosim" / "kernels"
+    return cache_folder("BACKHOE_COSIM_KERNELS", "kernels")
 
 
 def _compiler() -> list[str] | None:

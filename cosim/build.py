@@ -22,7 +22,6 @@ import argparse
 import fcntl
 import hashlib
 import json
-import os
 import sys
 import tempfile
 from contextlib import contextmanager
@@ -65,11 +64,9 @@ class Built:
 
 def default_build_dir() -> Path:
     """``$BACKHOE_COSIM_BUILD``, else ``${XDG_CACHE_HOME:-~/.cache}/backhoe-cosim/build``."""
-    env = os.environ.get("BACKHOE_COSIM_BUILD")
-    if env:
-        return Path(env).expanduser()
-    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(cache) / "backhoe-cosim" / "build"
+    from components.cache import cache_folder
+
+    return cache_folder("BACKHOE_COSIM_BUILD", "build")
 
 
 def wrapper_path(fmu_type: str) -> Path:
