@@ -853,6 +853,715 @@ static void bh_arm_holding(const double *A, const double *xv, const double *ft, 
         out[i] = T.G[i] - (T.jt[i][0] * ft[0] + T.jt[i][1] * ft[1]);
 }
 
+/* ======================================================================= reference system */
+/*
+ * The monolithic reference's right-hand side (cosim/reference.py: ReferenceSimulation.rhs),
+ * state [hpu(4) | drive_0 | ... | drive_3 | x(4) v(4) | load], with the power unit's and the
+ * loads' continuous forms transcribed like the rest of this file.
+ */
+
+/* Python's max(a, b) and min(a, b) for floats: the first argument unless the second
+ * compares greater (smaller); the same result for signed zeros and NaN */
+static double py_max(double a, double b)
+{
+    return b > a ? b : a;
+}
+
+static double py_min(double a, double b)
+{
+    return b < a ? b : a;
+}
+
+/* power-unit block of the continuous form: the U_ block, then w = 2 pi f_swash and zeta */
+enum { U_W = U_N, U_ZETA, U_NC };
+
+/* power_unit.PowerUnit.derivatives: y = p_s, alpha, alpha_dot, z */
+static void bh_pump_derivatives(const double *P, const double *y, double q_load, double *dy)
+{
+    double beta[D_N];
+    beta[D_BA] = P[U_BA];
+    beta[D_BINVBF] = P[U_BINVBF];
+    beta[D_BINVC] = P[U_BINVC];
+    beta[D_BC] = P[U_BC];
+    beta[D_BP0] = P[U_BP0];
+    beta[D_BPMIN] = P[U_BPMIN];
+    const double ps = y[0], al = y[1], ad_ = y[2], z = y[3];
+    double e = P[U_PCMD] - ps;
+    double u_raw = P[U_KP] * e + z;
+    double u = py_min(py_max(u_raw, 0.0), 1.0);
+    double w = P[U_W];
+    double q_p = P[U_QMAX] * py_min(py_max(al, 0.0), 1.0);
+    double rel = ps > P[U_PREL] ? -P[U_G] * (ps - P[U_PREL]) : 0.0;
+    double dps = bulk_modulus(beta, ps) / P[U_VC] * (q_p - q_load - P[U_CL] * ps + rel);
+    double dz = P[U_KI] * e;
+    if (((u_raw >= 1.0 || z >= 1.0) && e > 0.0) || ((u_raw <= 0.0 || z <= 0.0) && e < 0.0))
+        dz = 0.0;
+    dy[0] = dps;
+    dy[1] = ad_;
+    dy[2] = w * w * (u - al) - 2.0 * P[U_ZETA] * w * ad_;
+    dy[3] = dz;
+}
+
+/* load blocks (cosim/reference.py: ReferenceSimulation._load_block): the kind first */
+enum { L_NONE = 0, L_CHAIN = 1, L_PALLET = 2 };
+enum { LC_DENSITY = 1, LC_G, LC_GROUND_Y, LC_LENGTH, LC_N };
+enum { LP_K = 1, LP_C, LP_L0, LP_YREST, LP_CG, LP_RAMP, LP_GK, LP_MASS, LP_G, LP_N };
+
+/* loads.PalletLoad.tension */
+static double pallet_tension(const double *L, double tool_y, double tool_vy, double y, double v)
+{
+    double s = tool_y - y - L[LP_L0];
+    if (s <= 0.0)
+        return 0.0;
+    double t = L[LP_K] * s + L[LP_C] * (tool_vy - v);
+    return t > 0.0 ? t : 0.0;
+}
+
+/* loads.PalletLoad.ground_force */
+static double pallet_ground(const double *L, double y, double v)
+{
+    double pen = L[LP_YREST] - y;
+    if (pen <= 0.0)
+        return 0.0;
+    double c = pen >= L[LP_RAMP] ? L[LP_CG] : L[LP_CG] * pen / L[LP_RAMP];
+    double n = L[LP_GK] * pen - c * v;
+    return n > 0.0 ? n : 0.0;
+}
+
+/* reference._LoadODE.force: tool = x, y, vx, vy; yl the load's states */
+static void bh_load_force(const double *L, const double *tool, const double *yl, double *ft)
+{
+    int kind = (int)L[0];
+    if (kind == L_PALLET) {
+        ft[0] = 0.0;
+        ft[1] = -pallet_tension(L, tool[1], tool[3], yl[0], yl[1]);
+    } else if (kind == L_CHAIN) {
+        /* loads.ChainLoad.force with lifted_length */
+        double l = py_min(py_max(tool[1] - L[LC_GROUND_Y], 0.0), L[LC_LENGTH]);
+        ft[0] = 0.0;
+        ft[1] = -L[LC_DENSITY] * L[LC_G] * l;
+    } else {
+        ft[0] = 0.0;
+        ft[1] = 0.0;
+    }
+}
+
+/* reference._LoadODE.derivatives (loads.PalletLoad.rhs) */
+static void bh_load_derivatives(const double *L, const double *tool, const double *yl,
+                                double *dyl)
+{
+    double y = yl[0], v = yl[1];
+    dyl[0] = v;
+    dyl[1] = (pallet_tension(L, tool[1], tool[3], y, v) + pallet_ground(L, y, v)) / L[LP_MASS]
+             - L[LP_G];
+}
+
+typedef struct {
+    int n;            /* number of states */
+    int off[4];       /* first state of each drive */
+    int ix, il, nl;   /* first stroke, first load state, number of load states */
+    const double *pu, *drv[4], *arm, *load;
+    double u[4];      /* held (delayed) valve commands */
+    PyObject *refs[7];
+} System;
+
+/* reference.ReferenceSimulation.rhs (its compiled form _rhs_native) */
+static void bh_system_rhs(const System *S, const double *y, double *dy)
+{
+    const int ix = S->ix;
+    const double p_s = y[0];
+    double forces[4], out[2], tool[4], ft[2];
+    double q_s = 0.0;
+    for (int i = 0; i < 4; i++) {
+        bh_drive_derivatives(S->drv[i], y + S->off[i], S->u[i], p_s, y[ix + i], y[ix + 4 + i],
+                             dy + S->off[i], out);
+        forces[i] = out[0];
+        q_s += out[1];
+    }
+    bh_pump_derivatives(S->pu, y, q_s, dy);
+    bh_tool(S->arm, y + ix, y + ix + 4, tool);
+    bh_load_force(S->load, tool, y + S->il, ft);
+    for (int i = 0; i < 4; i++)
+        dy[ix + i] = y[ix + 4 + i];
+    bh_arm_accel(S->arm, y + ix, y + ix + 4, forces, ft, dy + ix + 4);
+    if (S->nl)
+        bh_load_derivatives(S->load, tool, y + S->il, dy + S->il);
+}
+
+/* ======================================================================= Radau IIA */
+/*
+ * The implicit Radau IIA method of order 5 (3 stages) as scipy.integrate.Radau implements it
+ * (scipy/integrate/_ivp/radau.py, Hairer & Wanner, Solving ODEs II, IV.8): the same
+ * constants, the simplified Newton iteration on the transformed system with one real and one
+ * complex LU factorisation, the same convergence test, error estimate, step-size controller
+ * and policy of Jacobian reuse, the Jacobian by scipy's adaptive forward differences
+ * (common.num_jac, dense form) with its persistent increments. Not bit-identical to scipy
+ * (LAPACK's LU and BLAS's norms sum in another order). It continues across a sample boundary
+ * as the reference does with scipy: a new t_bound, the derivative re-evaluated for the new
+ * held commands, step size, Jacobian, LU factors and the dense output kept.
+ * One deviation: a non-finite error norm (scipy would accept the step) rejects the step and
+ * halves it; a non-finite state or derivative after an accepted step is a failure.
+ */
+#define S6 2.449489742783178098
+static const double RC[3] = {(4.0 - S6) / 10.0, (4.0 + S6) / 10.0, 1.0};
+static const double RE[3] = {(-13.0 - 7.0 * S6) / 3.0, (-13.0 + 7.0 * S6) / 3.0, -1.0 / 3.0};
+static const double RT[3][3] = {
+    {0.09443876248897524, -0.14125529502095421, 0.03002919410514742},
+    {0.25021312296533332, 0.20412935229379994, -0.38294211275726192},
+    {1.0, 1.0, 0.0}};
+static const double RTI[3][3] = {
+    {4.17871859155190428, 0.32768282076106237, 0.52337644549944951},
+    {-4.17871859155190428, -0.32768282076106237, 0.47662355450055044},
+    {0.50287263494578682, -2.57192694985560522, 0.59603920482822492}};
+static const double RP[3][3] = {
+    {13.0 / 3.0 + 7.0 * S6 / 3.0, -23.0 / 3.0 - 22.0 * S6 / 3.0, 10.0 / 3.0 + 5.0 * S6},
+    {13.0 / 3.0 - 7.0 * S6 / 3.0, -23.0 / 3.0 + 22.0 * S6 / 3.0, 10.0 / 3.0 - 5.0 * S6},
+    {1.0 / 3.0, -8.0 / 3.0, 10.0 / 3.0}};
+#define NEWTON_MAXITER 6
+#define MIN_FACTOR 0.2
+#define MAX_FACTOR 10.0
+#define R_EPS 2.220446049250313e-16
+
+enum { RD_OK = 0, RD_TOO_SMALL = 1, RD_NOT_FINITE = 2 };
+
+typedef struct {
+    System *S;
+    PyObject *sys_ref;
+    int n, started, lu_ok, current_jac, have_sol, have_old, have_factor;
+    double t, t_bound, rtol, h_abs, h_abs_old, error_norm_old, newton_tol, step_size;
+    double mu_real, mu_re, mu_im; /* MU_REAL, MU_COMPLEX */
+    double t_old, t_sol;          /* the interval of the dense output */
+    long nfev, njev, nlu, nstep, nreject;
+    /* work arrays, all inside one allocation */
+    double *y, *f, *atol, *J, *LUr, *LUcr, *LUci, *factor, *Z, *W, *F, *Q, *y_old, *scale,
+        *tmp, *tmp2, *fr, *fcr, *fci, *fnew, *diff;
+    int *pr, *pc;
+} Radau;
+
+static int all_finite(const double *x, int n)
+{
+    for (int i = 0; i < n; i++)
+        if (!isfinite(x[i]))
+            return 0;
+    return 1;
+}
+
+static void r_fun(Radau *R, const double *y, double *out)
+{
+    R->nfev++;
+    bh_system_rhs(R->S, y, out);
+}
+
+/* LU with partial pivoting (as LAPACK's getf2), in place, row major; a zero pivot is left
+ * in place (the solve then gives non-finite values, caught by the callers' checks) */
+static void lu_real(double *A, int n, int *piv)
+{
+    for (int k = 0; k < n; k++) {
+        int p = k;
+        double m = fabs(A[k * n + k]);
+        for (int i = k + 1; i < n; i++)
+            if (fabs(A[i * n + k]) > m) {
+                m = fabs(A[i * n + k]);
+                p = i;
+            }
+        piv[k] = p;
+        if (p != k)
+            for (int j = 0; j < n; j++) {
+                double s = A[k * n + j];
+                A[k * n + j] = A[p * n + j];
+                A[p * n + j] = s;
+            }
+        double inv = 1.0 / A[k * n + k];
+        for (int i = k + 1; i < n; i++) {
+            double l = A[i * n + k] * inv;
+            A[i * n + k] = l;
+            if (l != 0.0)
+                for (int j = k + 1; j < n; j++)
+                    A[i * n + j] -= l * A[k * n + j];
+        }
+    }
+}
+
+static void solve_real(const double *A, int n, const int *piv, double *b)
+{
+    for (int k = 0; k < n; k++) {
+        int p = piv[k];
+        if (p != k) {
+            double s = b[k];
+            b[k] = b[p];
+            b[p] = s;
+        }
+    }
+    for (int i = 1; i < n; i++) {
+        double s = b[i];
+        for (int j = 0; j < i; j++)
+            s -= A[i * n + j] * b[j];
+        b[i] = s;
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double s = b[i];
+        for (int j = i + 1; j < n; j++)
+            s -= A[i * n + j] * b[j];
+        b[i] = s / A[i * n + i];
+    }
+}
+
+/* the same for a complex matrix held as real and imaginary parts; pivots by |re| + |im|
+ * (as LAPACK's zgetf2 through izamax) */
+static void lu_complex(double *Ar, double *Ai, int n, int *piv)
+{
+    for (int k = 0; k < n; k++) {
+        int p = k;
+        double m = fabs(Ar[k * n + k]) + fabs(Ai[k * n + k]);
+        for (int i = k + 1; i < n; i++) {
+            double a = fabs(Ar[i * n + k]) + fabs(Ai[i * n + k]);
+            if (a > m) {
+                m = a;
+                p = i;
+            }
+        }
+        piv[k] = p;
+        if (p != k)
+            for (int j = 0; j < n; j++) {
+                double s = Ar[k * n + j];
+                Ar[k * n + j] = Ar[p * n + j];
+                Ar[p * n + j] = s;
+                s = Ai[k * n + j];
+                Ai[k * n + j] = Ai[p * n + j];
+                Ai[p * n + j] = s;
+            }
+        double pr = Ar[k * n + k], pi = Ai[k * n + k];
+        double d = pr * pr + pi * pi;
+        double ir = pr / d, ii = -pi / d;
+        for (int i = k + 1; i < n; i++) {
+            double ar = Ar[i * n + k], ai = Ai[i * n + k];
+            double lr = ar * ir - ai * ii, li = ar * ii + ai * ir;
+            Ar[i * n + k] = lr;
+            Ai[i * n + k] = li;
+            if (lr != 0.0 || li != 0.0)
+                for (int j = k + 1; j < n; j++) {
+                    double br = Ar[k * n + j], bi = Ai[k * n + j];
+                    Ar[i * n + j] -= lr * br - li * bi;
+                    Ai[i * n + j] -= lr * bi + li * br;
+                }
+        }
+    }
+}
+
+static void solve_complex(const double *Ar, const double *Ai, int n, const int *piv,
+                          double *br, double *bi)
+{
+    for (int k = 0; k < n; k++) {
+        int p = piv[k];
+        if (p != k) {
+            double s = br[k];
+            br[k] = br[p];
+            br[p] = s;
+            s = bi[k];
+            bi[k] = bi[p];
+            bi[p] = s;
+        }
+    }
+    for (int i = 1; i < n; i++) {
+        double sr = br[i], si = bi[i];
+        for (int j = 0; j < i; j++) {
+            double ar = Ar[i * n + j], ai = Ai[i * n + j];
+            sr -= ar * br[j] - ai * bi[j];
+            si -= ar * bi[j] + ai * br[j];
+        }
+        br[i] = sr;
+        bi[i] = si;
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double sr = br[i], si = bi[i];
+        for (int j = i + 1; j < n; j++) {
+            double ar = Ar[i * n + j], ai = Ai[i * n + j];
+            sr -= ar * br[j] - ai * bi[j];
+            si -= ar * bi[j] + ai * br[j];
+        }
+        double ar = Ar[i * n + i], ai = Ai[i * n + i];
+        double d = ar * ar + ai * ai;
+        br[i] = (sr * ar + si * ai) / d;
+        bi[i] = (si * ar - sr * ai) / d;
+    }
+}
+
+/* both factorisations of the iteration matrices MU / h I - J */
+static void r_factorise(Radau *R, double h)
+{
+    const int n = R->n, nn = n * n;
+    const double mr = R->mu_real / h, cr = R->mu_re / h, ci = R->mu_im / h;
+    for (int k = 0; k < nn; k++) {
+        R->LUr[k] = -R->J[k];
+        R->LUcr[k] = -R->J[k];
+        R->LUci[k] = 0.0;
+    }
+    for (int i = 0; i < n; i++) {
+        R->LUr[i * n + i] += mr;
+        R->LUcr[i * n + i] += cr;
+        R->LUci[i * n + i] = ci;
+    }
+    lu_real(R->LUr, n, R->pr);
+    lu_complex(R->LUcr, R->LUci, n, R->pc);
+    R->nlu += 2;
+    R->lu_ok = 1;
+}
+
+/* argmax of |d| over i (numpy.argmax: the first maximum; a NaN wins) */
+static int argmax_abs(const double *d, int n)
+{
+    int best = 0;
+    double m = fabs(d[0]);
+    if (isnan(m))
+        return 0;
+    for (int i = 1; i < n; i++) {
+        double a = fabs(d[i]);
+        if (isnan(a))
+            return i;
+        if (a > m) {
+            m = a;
+            best = i;
+        }
+    }
+    return best;
+}
+
+/* common.num_jac / _dense_num_jac at (y, f) with threshold atol into R->J (row major) */
+static void r_num_jac(Radau *R, const double *y, const double *f)
+{
+    const int n = R->n;
+    const double REJECT = pow(R_EPS, 0.875), SMALL = pow(R_EPS, 0.75), BIG = pow(R_EPS, 0.25);
+    const double MINF = 1e3 * R_EPS;
+    double *fac = R->factor, *yp = R->tmp, *fn = R->fnew, *dcol = R->diff;
+    R->njev++;
+    if (!R->have_factor) {
+        for (int j = 0; j < n; j++)
+            fac[j] = sqrt(R_EPS);
+        R->have_factor = 1;
+    }
+    for (int j = 0; j < n; j++)
+        yp[j] = y[j];
+    for (int j = 0; j < n; j++) {
+        double fs = f[j] >= 0.0 ? 1.0 : -1.0;
+        double ay = fabs(y[j]);
+        double ys = fs * (isnan(ay) ? ay : (R->atol[j] > ay ? R->atol[j] : ay));
+        double h = (y[j] + fac[j] * ys) - y[j];
+        while (h == 0.0) {
+            fac[j] *= 10.0;
+            h = (y[j] + fac[j] * ys) - y[j];
+        }
+        yp[j] = y[j] + h;
+        r_fun(R, yp, fn);
+        yp[j] = y[j];
+        for (int i = 0; i < n; i++)
+            dcol[i] = fn[i] - f[i];
+        int mi = argmax_abs(dcol, n);
+        double max_diff = fabs(dcol[mi]);
+        double scale = py_max(fabs(f[mi]), fabs(fn[mi]));
+        if (max_diff < REJECT * scale) {
+            double new_factor = 10.0 * fac[j];
+            double h_new = (y[j] + new_factor * ys) - y[j];
+            double *d2 = R->tmp2;
+            yp[j] = y[j] + h_new;
+            r_fun(R, yp, fn);
+            yp[j] = y[j];
+            for (int i = 0; i < n; i++)
+                d2[i] = fn[i] - f[i];
+            int mi2 = argmax_abs(d2, n);
+            double max_diff_new = fabs(d2[mi2]);
+            double scale_new = py_max(fabs(f[mi2]), fabs(fn[mi2]));
+            if (max_diff * scale_new < max_diff_new * scale) {
+                fac[j] = new_factor;
+                h = h_new;
+                for (int i = 0; i < n; i++)
+                    dcol[i] = d2[i];
+                scale = scale_new;
+                max_diff = max_diff_new;
+            }
+        }
+        for (int i = 0; i < n; i++)
+            R->J[i * n + j] = dcol[i] / h;
+        if (max_diff < SMALL * scale)
+            fac[j] *= 10.0;
+        else if (max_diff > BIG * scale)
+            fac[j] *= 0.1;
+        if (!(fac[j] >= MINF))   /* numpy.maximum: NaN stays NaN */
+            fac[j] = isnan(fac[j]) ? fac[j] : MINF;
+    }
+}
+
+/* radau.predict_factor; have_old: h_abs_old and error_norm_old are not None */
+static double predict_factor(double h_abs, double h_abs_old, double error_norm,
+                             double error_norm_old, int have_old)
+{
+    double multiplier;
+    if (!have_old || error_norm == 0.0)
+        multiplier = 1.0;
+    else
+        multiplier = h_abs / h_abs_old * pow(error_norm_old / error_norm, 0.25);
+    return (multiplier < 1.0 ? multiplier : 1.0) * pow(error_norm, -0.25);
+}
+
+/* radau.solve_collocation_system: Z (3 x n) from the guess in Z; returns converged */
+static int r_collocation(Radau *R, double h, int *n_iter, double *rate_out, int *have_rate)
+{
+    const int n = R->n;
+    const double tol = R->newton_tol;
+    const double m_real = R->mu_real / h, mcr = R->mu_re / h, mci = R->mu_im / h;
+    double *Z = R->Z, *W = R->W, *F = R->F, *sc = R->scale;
+    double *fr = R->fr, *fcr = R->fcr, *fci = R->fci;
+    for (int j = 0; j < n; j++)
+        for (int i = 0; i < 3; i++)
+            W[i * n + j] = RTI[i][0] * Z[j] + RTI[i][1] * Z[n + j] + RTI[i][2] * Z[2 * n + j];
+    double dW_norm_old = 0.0, rate = 0.0;
+    int have_old = 0, hr = 0, converged = 0, k;
+    for (k = 0; k < NEWTON_MAXITER; k++) {
+        *n_iter = k + 1;
+        for (int i = 0; i < 3; i++) {
+            double *yp = R->tmp;
+            for (int j = 0; j < n; j++)
+                yp[j] = R->y[j] + Z[i * n + j];
+            r_fun(R, yp, F + i * n);
+        }
+        if (!all_finite(F, 3 * n))
+            break;
+        for (int j = 0; j < n; j++) {
+            double f0 = F[j], f1 = F[n + j], f2 = F[2 * n + j];
+            fr[j] = f0 * RTI[0][0] + f1 * RTI[0][1] + f2 * RTI[0][2] - m_real * W[j];
+            /* TI_COMPLEX = TI[1] + 1j TI[2]; M_complex (W1 + 1j W2) */
+            double sr = f0 * RTI[1][0] + f1 * RTI[1][1] + f2 * RTI[1][2];
+            double si = f0 * RTI[2][0] + f1 * RTI[2][1] + f2 * RTI[2][2];
+            double w1 = W[n + j], w2 = W[2 * n + j];
+            fcr[j] = sr - (mcr * w1 - mci * w2);
+            fci[j] = si - (mcr * w2 + mci * w1);
+        }
+        solve_real(R->LUr, n, R->pr, fr);
+        solve_complex(R->LUcr, R->LUci, n, R->pc, fcr, fci);
+        double s = 0.0;
+        for (int j = 0; j < n; j++) {
+            double a = fr[j] / sc[j], b = fcr[j] / sc[j], c = fci[j] / sc[j];
+            s += a * a + b * b + c * c;
+        }
+        double dW_norm = sqrt(s) / sqrt(3.0 * n);
+        if (have_old) {
+            rate = dW_norm / dW_norm_old;
+            hr = 1;
+        }
+        if (hr && (rate >= 1.0
+                   || pow(rate, NEWTON_MAXITER - k) / (1.0 - rate) * dW_norm > tol))
+            break;
+        for (int j = 0; j < n; j++) {
+            W[j] += fr[j];
+            W[n + j] += fcr[j];
+            W[2 * n + j] += fci[j];
+        }
+        for (int j = 0; j < n; j++)
+            for (int i = 0; i < 3; i++)
+                Z[i * n + j] = RT[i][0] * W[j] + RT[i][1] * W[n + j] + RT[i][2] * W[2 * n + j];
+        if (dW_norm == 0.0 || (hr && rate / (1.0 - rate) * dW_norm < tol)) {
+            converged = 1;
+            break;
+        }
+        dW_norm_old = dW_norm;
+        have_old = 1;
+    }
+    *rate_out = rate;
+    *have_rate = hr;
+    return converged;
+}
+
+/* Radau._step_impl; returns RD_OK, RD_TOO_SMALL or RD_NOT_FINITE */
+static int r_step(Radau *R)
+{
+    const int n = R->n;
+    const double t = R->t, rtol = R->rtol;
+    double *y = R->y, *Z = R->Z, *sc = R->scale;
+    const double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t);
+    double h_abs, h_abs_old = 0.0, error_norm_old = 0.0;
+    int have_old;
+    if (R->h_abs < min_step) {
+        h_abs = min_step;
+        have_old = 0;
+    } else {
+        h_abs = R->h_abs;
+        have_old = R->have_old;
+        h_abs_old = R->h_abs_old;
+        error_norm_old = R->error_norm_old;
+    }
+    int rejected = 0, n_iter = 0, have_rate = 0;
+    double t_new, h, error_norm = 0.0, safety = 0.0, rate = 0.0;
+    double *err = R->fr, *ze = R->fnew, *y_new = R->tmp2;
+    for (;;) {
+        if (h_abs < min_step)
+            return RD_TOO_SMALL;
+        h = h_abs;
+        t_new = t + h;
+        if (t_new - R->t_bound > 0.0)
+            t_new = R->t_bound;
+        h = t_new - t;
+        h_abs = fabs(h);
+        if (R->have_sol) {
+            /* Z0 = sol(t + h C) - y */
+            double span = R->t_sol - R->t_old;
+            for (int i = 0; i < 3; i++) {
+                double x = (t + h * RC[i] - R->t_old) / span;
+                double p1 = x, p2 = x * x, p3 = x * x * x;
+                for (int j = 0; j < n; j++)
+                    Z[i * n + j] = (R->Q[3 * j] * p1 + R->Q[3 * j + 1] * p2
+                                    + R->Q[3 * j + 2] * p3 + R->y_old[j]) - y[j];
+            }
+        } else {
+            for (int k = 0; k < 3 * n; k++)
+                Z[k] = 0.0;
+        }
+        for (int j = 0; j < n; j++)
+            sc[j] = R->atol[j] + fabs(y[j]) * rtol;
+        int converged = 0;
+        for (;;) {
+            if (!R->lu_ok)
+                r_factorise(R, h);
+            converged = r_collocation(R, h, &n_iter, &rate, &have_rate);
+            if (converged || R->current_jac)
+                break;
+            r_num_jac(R, y, R->f);
+            R->current_jac = 1;
+            R->lu_ok = 0;
+            /* the next attempt starts again from the guess */
+            if (R->have_sol) {
+                double span = R->t_sol - R->t_old;
+                for (int i = 0; i < 3; i++) {
+                    double x = (t + h * RC[i] - R->t_old) / span;
+                    double p1 = x, p2 = x * x, p3 = x * x * x;
+                    for (int j = 0; j < n; j++)
+                        Z[i * n + j] = (R->Q[3 * j] * p1 + R->Q[3 * j + 1] * p2
+                                        + R->Q[3 * j + 2] * p3 + R->y_old[j]) - y[j];
+                }
+            } else {
+                for (int k = 0; k < 3 * n; k++)
+                    Z[k] = 0.0;
+            }
+        }
+        if (!converged) {
+            h_abs *= 0.5;
+            R->lu_ok = 0;
+            R->nreject++;
+            continue;
+        }
+        for (int j = 0; j < n; j++) {
+            y_new[j] = y[j] + Z[2 * n + j];
+            ze[j] = (Z[j] * RE[0] + Z[n + j] * RE[1] + Z[2 * n + j] * RE[2]) / h;
+            err[j] = R->f[j] + ze[j];
+        }
+        solve_real(R->LUr, n, R->pr, err);
+        for (int j = 0; j < n; j++) {
+            double a = fabs(y[j]), b = fabs(y_new[j]);
+            sc[j] = R->atol[j] + (b > a ? b : a) * rtol;
+        }
+        double s = 0.0;
+        for (int j = 0; j < n; j++) {
+            double e = err[j] / sc[j];
+            s += e * e;
+        }
+        error_norm = sqrt(s) / sqrt((double)n);
+        safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter);
+        if (rejected && error_norm > 1.0) {
+            double *yp = R->tmp, *fe = R->F;
+            for (int j = 0; j < n; j++)
+                yp[j] = y[j] + err[j];
+            r_fun(R, yp, fe);
+            for (int j = 0; j < n; j++)
+                err[j] = fe[j] + ze[j];
+            solve_real(R->LUr, n, R->pr, err);
+            s = 0.0;
+            for (int j = 0; j < n; j++) {
+                double e = err[j] / sc[j];
+                s += e * e;
+            }
+            error_norm = sqrt(s) / sqrt((double)n);
+        }
+        if (!isfinite(error_norm)) {
+            h_abs *= 0.5;
+            R->lu_ok = 0;
+            rejected = 1;
+            R->nreject++;
+            continue;
+        }
+        if (error_norm > 1.0) {
+            double factor = predict_factor(h_abs, h_abs_old, error_norm, error_norm_old,
+                                           have_old);
+            double sf = safety * factor;
+            h_abs *= sf > MIN_FACTOR ? sf : MIN_FACTOR;
+            R->lu_ok = 0;
+            rejected = 1;
+            R->nreject++;
+        } else {
+            break;
+        }
+    }
+    if (!all_finite(y_new, n))
+        return RD_NOT_FINITE;
+    int recompute_jac = n_iter > 2 && have_rate && rate > 1e-3;
+    double factor = predict_factor(h_abs, h_abs_old, error_norm, error_norm_old, have_old);
+    factor = safety * factor;
+    if (factor > MAX_FACTOR)
+        factor = MAX_FACTOR;
+    if (!recompute_jac && factor < 1.2)
+        factor = 1.0;
+    else
+        R->lu_ok = 0;
+    for (int j = 0; j < n; j++) {
+        R->y_old[j] = y[j];
+        y[j] = y_new[j];
+        /* Q = Z^T P */
+        for (int k = 0; k < 3; k++)
+            R->Q[3 * j + k] = Z[j] * RP[0][k] + Z[n + j] * RP[1][k] + Z[2 * n + j] * RP[2][k];
+    }
+    r_fun(R, y, R->f);
+    if (!all_finite(R->f, n))
+        return RD_NOT_FINITE;
+    if (recompute_jac) {
+        r_num_jac(R, y, R->f);
+        R->current_jac = 1;
+    } else {
+        R->current_jac = 0;
+    }
+    R->h_abs_old = R->h_abs;
+    R->error_norm_old = error_norm;
+    R->have_old = 1;
+    R->h_abs = h_abs * factor;
+    R->t_old = t;
+    R->t_sol = t_new;
+    R->have_sol = 1;
+    R->t = t_new;
+    R->step_size = fabs(t_new - t);
+    R->nstep++;
+    return RD_OK;
+}
+
+/* continue to t_bound (OdeSolver.step until finished, as ReferenceSimulation._integrate) */
+static int r_advance(Radau *R, double t_bound)
+{
+    R->t_bound = t_bound;
+    if (!R->started) {
+        r_fun(R, R->y, R->f);
+        if (!all_finite(R->f, R->n))
+            return RD_NOT_FINITE;
+        r_num_jac(R, R->y, R->f);
+        R->current_jac = 1;
+        R->started = 1;
+    } else {
+        r_fun(R, R->y, R->f);
+        if (!all_finite(R->f, R->n))
+            return RD_NOT_FINITE;
+    }
+    while (!(R->t - R->t_bound >= 0.0)) {
+        int rc = r_step(R);
+        if (rc != RD_OK)
+            return rc;
+    }
+    return RD_OK;
+}
+
 /* ======================================================================= Python binding */
 /*
  * Parameter blocks are capsules owning a copy of a sequence of floats (block(seq)); states and
@@ -1129,6 +1838,272 @@ static PyObject *py_pump_step(PyObject *self, PyObject *const *args, Py_ssize_t 
     return float_tuple(out, 5, 1, bad);
 }
 
+/* ------------------------------------------------------------ reference system and Radau */
+static const char SYSTEM[] = "backhoe.kernels.system";
+static const char RADAU[] = "backhoe.kernels.radau";
+
+static void system_free(PyObject *cap)
+{
+    System *S = PyCapsule_GetPointer(cap, SYSTEM);
+    if (!S)
+        return;
+    for (int i = 0; i < 7; i++)
+        Py_XDECREF(S->refs[i]);
+    free(S);
+}
+
+static long get_long(PyObject *o, const char *what)
+{
+    long v = PyLong_AsLong(o);
+    if (v == -1 && PyErr_Occurred())
+        return -1;
+    if (v < 0) {
+        PyErr_Format(PyExc_ValueError, "system: %s must be >= 0", what);
+        return -1;
+    }
+    return v;
+}
+
+/* system(pump_block, drive_blocks (4-tuple), arm_block, load_block, n, offsets (4-tuple),
+ *        ix, il, nl) -> the reference's right-hand side (a capsule); the pump block is
+ *        the pump_step block followed by w = 2 pi f_swash and zeta_swash, the load block
+ *        (kind, parameters...) as cosim/reference.py makes it */
+static PyObject *py_system(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (!nargs_is(nargs, 9, "system"))
+        return NULL;
+    PyObject *blocks[7] = {args[0], NULL, NULL, NULL, NULL, args[2], args[3]};
+    if (!PyTuple_Check(args[1]) || PyTuple_Size(args[1]) != 4 || !PyTuple_Check(args[5])
+        || PyTuple_Size(args[5]) != 4) {
+        PyErr_SetString(PyExc_TypeError, "system: drive blocks and offsets must be 4-tuples");
+        return NULL;
+    }
+    for (int i = 0; i < 4; i++)
+        blocks[1 + i] = PyTuple_GetItem(args[1], i);
+    const double *ptr[7];
+    for (int i = 0; i < 7; i++) {
+        ptr[i] = get_block(blocks[i]);
+        if (!ptr[i])
+            return NULL;
+    }
+    long n = get_long(args[4], "n"), ix = get_long(args[6], "ix");
+    long il = get_long(args[7], "il"), nl = get_long(args[8], "nl");
+    long off[4];
+    for (int i = 0; i < 4; i++)
+        off[i] = get_long(PyTuple_GetItem(args[5], i), "offset");
+    if (PyErr_Occurred())
+        return NULL;
+    int kind = (int)ptr[6][0];
+    if (ix + 8 > n || il + nl != n || nl != (kind == L_PALLET ? 2 : 0)
+        || !(kind == L_NONE || kind == L_CHAIN || kind == L_PALLET)) {
+        PyErr_SetString(PyExc_ValueError, "system: inconsistent state layout or load kind");
+        return NULL;
+    }
+    System *S = calloc(1, sizeof(System));
+    if (!S)
+        return PyErr_NoMemory();
+    S->n = (int)n;
+    S->ix = (int)ix;
+    S->il = (int)il;
+    S->nl = (int)nl;
+    for (int i = 0; i < 4; i++) {
+        S->off[i] = (int)off[i];
+        S->drv[i] = ptr[1 + i];
+    }
+    S->pu = ptr[0];
+    S->arm = ptr[5];
+    S->load = ptr[6];
+    for (int i = 0; i < 7; i++) {
+        Py_INCREF(blocks[i]);
+        S->refs[i] = blocks[i];
+    }
+    PyObject *cap = PyCapsule_New(S, SYSTEM, system_free);
+    if (!cap) {
+        for (int i = 0; i < 7; i++)
+            Py_DECREF(blocks[i]);
+        free(S);
+    }
+    return cap;
+}
+
+static System *get_system(PyObject *o)
+{
+    return (System *)PyCapsule_GetPointer(o, SYSTEM);
+}
+
+/* system_set_u(system, u0, u1, u2, u3): the held valve commands */
+static PyObject *py_system_set_u(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (!nargs_is(nargs, 5, "system_set_u"))
+        return NULL;
+    System *S = get_system(args[0]);
+    double u[4];
+    if (!S || get_doubles(args + 1, 4, u) < 0)
+        return NULL;
+    for (int i = 0; i < 4; i++)
+        S->u[i] = u[i];
+    Py_RETURN_NONE;
+}
+
+/* system_rhs_into(system, y_address, dy_address) */
+static PyObject *py_system_rhs_into(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (!nargs_is(nargs, 3, "system_rhs_into"))
+        return NULL;
+    System *S = get_system(args[0]);
+    const double *y = PyLong_AsVoidPtr(args[1]);
+    double *dy = PyLong_AsVoidPtr(args[2]);
+    if (!S || PyErr_Occurred())
+        return NULL;
+    bh_system_rhs(S, y, dy);
+    Py_RETURN_NONE;
+}
+
+static void radau_free(PyObject *cap)
+{
+    Radau *R = PyCapsule_GetPointer(cap, RADAU);
+    if (!R)
+        return;
+    Py_XDECREF(R->sys_ref);
+    free(R->y);
+    free(R->pr);
+    free(R);
+}
+
+/* radau(system, t0, y0_address, rtol, atol_address, first_step) -> a solver (capsule);
+ * y0 and atol are copied (system.n values each); nothing is evaluated before radau_advance */
+static PyObject *py_radau(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (!nargs_is(nargs, 6, "radau"))
+        return NULL;
+    System *S = get_system(args[0]);
+    if (!S)
+        return NULL;
+    const double *y0 = PyLong_AsVoidPtr(args[2]), *atol = PyLong_AsVoidPtr(args[4]);
+    double t0 = PyFloat_AsDouble(args[1]), rtol = PyFloat_AsDouble(args[3]);
+    double first = PyFloat_AsDouble(args[5]);
+    if (PyErr_Occurred())
+        return NULL;
+    if (!(rtol > 0.0 && isfinite(rtol) && first > 0.0 && isfinite(first) && isfinite(t0))) {
+        PyErr_SetString(PyExc_ValueError, "radau: rtol and first_step must be > 0, t0 finite");
+        return NULL;
+    }
+    const int n = S->n;
+    Radau *R = calloc(1, sizeof(Radau));
+    /* y f atol factor y_old scale tmp tmp2 fr fcr fci fnew diff: 13 n; J LUr LUcr LUci: 4 n^2;
+     * Z W F: 9 n; Q: 3 n */
+    size_t nd = (size_t)n * 25 + (size_t)n * (size_t)n * 4;
+    double *mem = malloc(sizeof(double) * (nd > 0 ? nd : 1));
+    int *piv = malloc(sizeof(int) * (size_t)(2 * n + 1));
+    if (!R || !mem || !piv) {
+        free(R);
+        free(mem);
+        free(piv);
+        return PyErr_NoMemory();
+    }
+    double *m = mem;
+    double **slots[] = {&R->y, &R->f, &R->atol, &R->factor, &R->y_old, &R->scale, &R->tmp,
+                        &R->tmp2, &R->fr, &R->fcr, &R->fci, &R->fnew, &R->diff};
+    for (size_t i = 0; i < sizeof(slots) / sizeof(slots[0]); i++) {
+        *slots[i] = m;
+        m += n;
+    }
+    R->J = m;
+    m += n * n;
+    R->LUr = m;
+    m += n * n;
+    R->LUcr = m;
+    m += n * n;
+    R->LUci = m;
+    m += n * n;
+    R->Z = m;
+    m += 3 * n;
+    R->W = m;
+    m += 3 * n;
+    R->F = m;
+    m += 3 * n;
+    R->Q = m;
+    R->pr = piv;
+    R->pc = piv + n;
+    R->S = S;
+    R->sys_ref = args[0];
+    Py_INCREF(args[0]);
+    R->n = n;
+    R->t = t0;
+    R->t_bound = t0;
+    /* scipy's validate_tol raises rtol below 100 eps to 100 eps */
+    R->rtol = rtol < 100.0 * R_EPS ? 100.0 * R_EPS : rtol;
+    R->h_abs = first;
+    double nt = 10.0 * R_EPS / R->rtol, st = sqrt(R->rtol);
+    st = st < 0.03 ? st : 0.03;
+    R->newton_tol = nt > st ? nt : st;
+    R->mu_real = 3.0 + pow(3.0, 2.0 / 3.0) - pow(3.0, 1.0 / 3.0);
+    R->mu_re = 3.0 + 0.5 * (pow(3.0, 1.0 / 3.0) - pow(3.0, 2.0 / 3.0));
+    R->mu_im = -0.5 * (pow(3.0, 5.0 / 6.0) + pow(3.0, 7.0 / 6.0));
+    for (int j = 0; j < n; j++) {
+        R->y[j] = y0[j];
+        R->atol[j] = atol[j];
+    }
+    PyObject *cap = PyCapsule_New(R, RADAU, radau_free);
+    if (!cap) {
+        Py_DECREF(args[0]);
+        free(mem);
+        free(piv);
+        free(R);
+    }
+    return cap;
+}
+
+/* radau_advance(solver, t_bound, u0, u1, u2, u3, y_address)
+ *   -> (code, t, last step size): the held commands u, then steps to t_bound (code 0), or
+ *   the failure (1: step size below 10 ulp of t, 2: non-finite state or derivative) at t;
+ *   the state at t is copied to y_address */
+static PyObject *py_radau_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (!nargs_is(nargs, 7, "radau_advance"))
+        return NULL;
+    Radau *R = PyCapsule_GetPointer(args[0], RADAU);
+    double in[5];
+    if (!R || get_doubles(args + 1, 5, in) < 0)
+        return NULL;
+    double *out = PyLong_AsVoidPtr(args[6]);
+    if (PyErr_Occurred())
+        return NULL;
+    for (int i = 0; i < 4; i++)
+        R->S->u[i] = in[1 + i];
+    int code = r_advance(R, in[0]);
+    for (int j = 0; j < R->n; j++)
+        out[j] = R->y[j];
+    double res[2] = {R->t, R->step_size};
+    PyObject *t = float_tuple(res, 2, 1, 0);
+    if (!t)
+        return NULL;
+    PyObject *c = PyLong_FromLong(code);
+    if (!c) {
+        Py_DECREF(t);
+        return NULL;
+    }
+    PyTuple_SetItem(t, 0, c);   /* steals c, releases the placeholder */
+    return t;
+}
+
+/* radau_stats(solver) -> (nfev, njev, nlu, nstep, nreject, h_abs) */
+static PyObject *py_radau_stats(PyObject *self, PyObject *solver)
+{
+    (void)self;
+    Radau *R = PyCapsule_GetPointer(solver, RADAU);
+    if (!R)
+        return NULL;
+    double v[6] = {(double)R->nfev, (double)R->njev, (double)R->nlu, (double)R->nstep,
+                   (double)R->nreject, R->h_abs};
+    return float_tuple(v, 6, 0, 0);
+}
+
 static PyObject *py_abi(PyObject *self, PyObject *unused)
 {
     (void)self;
@@ -1155,6 +2130,17 @@ static PyMethodDef METHODS[] = {
      "tool_kernel in C, on a buffer"},
     {"arm_accel_into", (PyCFunction)(void (*)(void))py_arm_accel_into, METH_FASTCALL,
      "accel_kernel in C, on buffers"},
+    {"system", (PyCFunction)(void (*)(void))py_system, METH_FASTCALL,
+     "the reference's right-hand side (a capsule)"},
+    {"system_set_u", (PyCFunction)(void (*)(void))py_system_set_u, METH_FASTCALL,
+     "the held valve commands of a system"},
+    {"system_rhs_into", (PyCFunction)(void (*)(void))py_system_rhs_into, METH_FASTCALL,
+     "ReferenceSimulation.rhs in C, on buffers"},
+    {"radau", (PyCFunction)(void (*)(void))py_radau, METH_FASTCALL,
+     "a Radau IIA (order 5) solver of a system, as scipy.integrate.Radau"},
+    {"radau_advance", (PyCFunction)(void (*)(void))py_radau_advance, METH_FASTCALL,
+     "continue a Radau solver to t_bound with new held commands"},
+    {"radau_stats", py_radau_stats, METH_O, "counters of a Radau solver"},
     {NULL, NULL, 0, NULL},
 };
 

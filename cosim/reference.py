@@ -35,10 +35,12 @@ from scipy.integrate import Radau
 from components.controllers import make_controller
 from components.drive import ValveCylinder
 from components.errors import InputRangeError, ParameterError
-from components.loads import PalletLoad, make_load
+from components.loads import ChainLoad, NoLoad, PalletLoad, make_load
 from components.mechanics import arm_model, holding_forces
 from components.mechanics.integration import accel_kernel
 from components.mechanics.kinematics import tool_kernel
+from components.native import NativeUnavailable
+from components.native import status as _native_status
 from components.parameters.names import CYLINDERS
 from components.power_unit import PowerUnit
 from components.trajectory import Trajectory
@@ -51,6 +53,14 @@ SAMPLE_TIME = 1e-3
 """PLC sample time (s)."""
 
 DIPPER = 1
+
+INTEGRATORS = ("scipy", "radau-c")
+"""The reference's integrators: scipy's Radau over :meth:`ReferenceSimulation.rhs`, or the
+same Radau IIA algorithm in C over the compiled right-hand side (``components/kernels.c``)."""
+
+_RADAU_FAILURES = {1: "step size fell below 10 ulp of t (the error or the Newton iteration "
+                      "cannot be controlled)",
+                   2: "the state or its derivative became non-finite"}
 
 
 class SimulationError(RuntimeError):
@@ -95,6 +105,12 @@ class ReferenceSimulation:
         Evaluate the drives and the arm with the compiled kernels (:mod:`components.native`:
         the same numbers to the last bit, several times faster) or the Python ones; ``None``
         (default) takes the compiled ones when available and ``BACKHOE_NATIVE`` is not 0.
+    integrator : str, optional
+        ``"scipy"`` (default): :class:`scipy.integrate.Radau` over :meth:`rhs`; ``"radau-c"``:
+        the same Radau IIA algorithm (order 5, scipy's step-size control, Newton iteration and
+        Jacobian policy, adaptive finite-difference Jacobian) compiled with the whole
+        right-hand side (``components/kernels.c``); needs the compiled kernels. Same
+        tolerances, results within the tolerances' effect (``tests/test_reference_radau.py``).
     """
 
     scenario: Scenario | str
@@ -103,8 +119,12 @@ class ReferenceSimulation:
     duration: float | None = None
     parameters: dict | None = None
     native: bool | None = None
+    integrator: str = "scipy"
 
     def __post_init__(self) -> None:
+        if self.integrator not in INTEGRATORS:
+            raise ParameterError(f"integrator = {self.integrator!r}: expected one of "
+                                 f"{', '.join(INTEGRATORS)}")
         if isinstance(self.scenario, str):
             self.scenario = get_scenario(self.scenario)
         sc = self.scenario
@@ -152,6 +172,14 @@ class ReferenceSimulation:
             self._arm_block = self.arm.block(self._lib)
             self._drive_blocks = [(d._cpar, 8 * sl.start)
                                   for d, sl in zip(self.drives, self._slices, strict=True)]
+            self._system = self._lib.system(
+                self._lib.block(self._pump_values()), tuple(d._cpar for d in self.drives),
+                self._arm_block, self._lib.block(self.load.block_values()), self.n_states,
+                tuple(sl.start for sl in self._slices), self._ix, self._il, self.load.n_states)
+        elif self.integrator == "radau-c":
+            raise NativeUnavailable("integrator='radau-c' needs the compiled kernels: "
+                                    f"{_native_status()}")
+        self.stats = None   # counters of the radau-c solver after a run
 
     @property
     def arm_index(self) -> int:
@@ -232,6 +260,27 @@ class ReferenceSimulation:
             dy[self._il:] = self.load.derivatives(tool, yl)
         return dy
 
+    def _pump_values(self) -> list[float]:
+        """The power unit's block of the compiled continuous form (``bh_pump_derivatives``)."""
+        p, b = self.pu_params, self.hpu._beta
+        return [p.k_p, p.k_i, p.p_cmd, p.c_leak, p.relief_conductance, p.p_relief, p.p_ceiling,
+                self.hpu.q_max, p.v_control, b._a, b._inv_bf, b._inv_c, b._c, b._p0, b._pmin,
+                2.0 * math.pi * p.f_swash, p.zeta_swash]
+
+    def rhs_compiled(self, y: np.ndarray) -> np.ndarray:
+        """:meth:`rhs` evaluated wholly in C (``bh_system_rhs``, the right-hand side of the
+        ``radau-c`` integrator) with the held commands; the same numbers to the last bit."""
+        lib = self._lib
+        if lib is None:
+            raise NativeUnavailable(f"compiled kernels not in use: {_native_status()}")
+        y = np.ascontiguousarray(y, dtype=float)
+        if y.shape != (self.n_states,):
+            raise InputRangeError(f"state must have {self.n_states} values, got {y.shape}")
+        dy = np.empty_like(y)
+        lib.system_set_u(self._system, *self._u_delayed)
+        lib.system_rhs_into(self._system, y.ctypes.data, dy.ctypes.data)
+        return dy
+
     def _atol(self) -> np.ndarray:
         tol = self.tolerances
         a = np.empty(self.n_states)
@@ -261,6 +310,7 @@ class ReferenceSimulation:
             self.scenario.name, self.controller, "reference", n + 1)
         atol = self._atol()
         self._solver = None
+        integrate = self._integrate if self.integrator == "scipy" else self._integrate_c
         keep = max(self._delays) + 1
         u_hist: deque[list[float]] = deque(maxlen=keep)   # the commands the delays still need
         h_last = 1e-5
@@ -278,13 +328,17 @@ class ReferenceSimulation:
             for i, dk in enumerate(self._delays):
                 self._u_delayed[i] = u_hist[-1 - dk][i] if k >= dk else 0.0
             try:
-                y, h_last = self._integrate(t, y, atol, h_last)
+                y, h_last = integrate(t, y, atol, h_last)
             except (SimulationError, ValueError, ArithmeticError) as exc:
                 error = f"reference {self.scenario.name}/{self.controller} at t = {t:.3f} s: {exc}"
                 rec.truncate(k + 1)
                 break
             if progress is not None and k % 100 == 0:
                 progress(k, n)
+        if self.integrator == "radau-c" and self._solver is not None:
+            names = ("nfev", "njev", "nlu", "nstep", "nreject")
+            vals = self._lib.radau_stats(self._solver)
+            self.stats = {k: int(v) for k, v in zip(names, vals, strict=False)}
         rec.finish(wall_time=time.perf_counter() - wall0, error=error)
         return rec
 
@@ -312,6 +366,31 @@ class ReferenceSimulation:
         if not np.all(np.isfinite(y)):
             raise SimulationError("state became non-finite")
         return y, max(h_last, 1e-7)
+
+    def _integrate_c(self, t: float, y: np.ndarray, atol, h_last: float):
+        """:meth:`_integrate` with the compiled Radau (``integrator="radau-c"``): one call per
+        sample continues the solver to the boundary with the new held commands."""
+        t1 = t + SAMPLE_TIME
+        lib = self._lib
+        if self._solver is None:
+            rtol = float(self.tolerances.rtol)
+            self._atol_c = np.ascontiguousarray(atol, dtype=float)
+            if not (math.isfinite(rtol) and rtol > 0.0):
+                raise SimulationError(f"rtol must be finite and > 0, got {rtol!r}")
+            if not np.all(np.isfinite(self._atol_c) & (self._atol_c >= 0.0)):
+                raise SimulationError("atol must be finite and >= 0")
+            y0 = np.ascontiguousarray(y, dtype=float)
+            self._solver = lib.radau(self._system, t, y0.ctypes.data, rtol,
+                                     self._atol_c.ctypes.data, min(h_last, SAMPLE_TIME))
+        y_new = np.empty(self.n_states)
+        code, t_end, h = lib.radau_advance(self._solver, t1, *self._u_delayed,
+                                           y_new.ctypes.data)
+        if code:
+            raise SimulationError(f"Radau (C) failed at t = {t_end:.9g} s: "
+                                  f"{_RADAU_FAILURES.get(code, f'code {code}')}")
+        if not np.all(np.isfinite(y_new)):
+            raise SimulationError("state became non-finite")
+        return y_new, max(h, 1e-7)
 
     def _sample(self, k: int, t: float, y: np.ndarray, rec: RunResult) -> list[float]:
         ix = self._ix
@@ -359,6 +438,21 @@ class _LoadODE:
 
     def atol(self, atol_position: float, atol_velocity: float) -> list[float]:
         return [atol_position, atol_velocity] if self.pallet else []
+
+    def block_values(self) -> list[float]:
+        """The load's block of the compiled continuous form (``bh_load_force`` in kernels.c):
+        the kind (0 none, 1 chain, 2 pallet), then its constants."""
+        m = self.model
+        if self.pallet:
+            p = m.params
+            return [2.0, p.k, p.c, m._L0, m.y_rest, m._cg, p.ground_ramp, p.ground_k, p.mass,
+                    p.g]
+        if isinstance(m, ChainLoad):
+            p = m.params
+            return [1.0, p.density, p.g, p.ground_y, p.length]
+        if type(m) is not NoLoad:
+            raise TypeError(f"no compiled form of the load {type(m).__name__}")
+        return [0.0]
 
 
 def run_reference(scenario: str, controller: str, **kwargs) -> RunResult:
