@@ -180,6 +180,7 @@ class ReferenceSimulation:
             raise NativeUnavailable("integrator='radau-c' needs the compiled kernels: "
                                     f"{_native_status()}")
         self.stats = None   # counters of the radau-c solver after a run
+        self._solver = None
 
     @property
     def arm_index(self) -> int:
