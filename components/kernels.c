@@ -1022,7 +1022,7 @@ static const double RP[3][3] = {
 #define MAX_FACTOR 10.0
 #define R_EPS 2.220446049250313e-16
 
-enum { RD_OK = 0, RD_TOO_SMALL = 1, RD_NOT_FINITE = 2 };
+enum { RD_OK = 0, RD_TOO_SMALL = 1, RD_NOT_FINITE = 2, RD_TOO_MANY = 3, RD_BUDGET = 4 };
 
 typedef struct {
     System *S;
@@ -1538,8 +1538,9 @@ static int r_step(Radau *R)
     return RD_OK;
 }
 
-/* continue to t_bound (OdeSolver.step until finished, as ReferenceSimulation._integrate) */
-static int r_advance(Radau *R, double t_bound)
+/* a new t_bound (ReferenceSimulation._integrate): the derivative at the start re-evaluated
+ * (on the first call also the first Jacobian, as Radau.__init__) */
+static int r_begin(Radau *R, double t_bound)
 {
     R->t_bound = t_bound;
     if (!R->started) {
@@ -1554,7 +1555,16 @@ static int r_advance(Radau *R, double t_bound)
         if (!all_finite(R->f, R->n))
             return RD_NOT_FINITE;
     }
-    while (!(R->t - R->t_bound >= 0.0)) {
+    return RD_OK;
+}
+
+/* steps until t_bound (OdeSolver.step until finished): RD_OK there, RD_BUDGET after
+ * max_steps steps short of it, or the failure */
+static int r_run(Radau *R, long max_steps)
+{
+    for (long k = 0; !(R->t - R->t_bound >= 0.0); k++) {
+        if (k >= max_steps)
+            return RD_BUDGET;
         int rc = r_step(R);
         if (rc != RD_OK)
             return rc;
@@ -2058,25 +2068,40 @@ static PyObject *py_radau(PyObject *self, PyObject *const *args, Py_ssize_t narg
     return cap;
 }
 
-/* radau_advance(solver, t_bound, u0, u1, u2, u3, y_address)
+/* radau_advance(solver, t_bound, u0, u1, u2, u3, y_address, max_steps)
  *   -> (code, t, last step size): the held commands u, then steps to t_bound (code 0), or
- *   the failure (1: step size below 10 ulp of t, 2: non-finite state or derivative) at t;
- *   the state at t is copied to y_address */
+ *   the failure (1: step size below 10 ulp of t, 2: non-finite state or derivative, 3: more
+ *   than max_steps steps) at t; the state at t is copied to y_address. Interruptible: the
+ *   signal handlers run every 1000 steps (a KeyboardInterrupt comes through). */
 static PyObject *py_radau_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (!nargs_is(nargs, 7, "radau_advance"))
+    if (!nargs_is(nargs, 8, "radau_advance"))
         return NULL;
     Radau *R = PyCapsule_GetPointer(args[0], RADAU);
     double in[5];
     if (!R || get_doubles(args + 1, 5, in) < 0)
         return NULL;
     double *out = PyLong_AsVoidPtr(args[6]);
+    long max_steps = PyLong_AsLong(args[7]);
     if (PyErr_Occurred())
         return NULL;
     for (int i = 0; i < 4; i++)
         R->S->u[i] = in[1 + i];
-    int code = r_advance(R, in[0]);
+    int code = r_begin(R, in[0]);
+    for (long done = 0; code == RD_OK || code == RD_BUDGET;) {
+        long chunk = max_steps - done < 1000 ? max_steps - done : 1000;
+        code = r_run(R, chunk);
+        if (code != RD_BUDGET)
+            break;
+        done += chunk;
+        if (done >= max_steps) {
+            code = RD_TOO_MANY;
+            break;
+        }
+        if (PyErr_CheckSignals() < 0)
+            return NULL;
+    }
     for (int j = 0; j < R->n; j++)
         out[j] = R->y[j];
     double res[2] = {R->t, R->step_size};

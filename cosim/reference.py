@@ -60,7 +60,8 @@ same Radau IIA algorithm in C over the compiled right-hand side (``components/ke
 
 _RADAU_FAILURES = {1: "step size fell below 10 ulp of t (the error or the Newton iteration "
                       "cannot be controlled)",
-                   2: "the state or its derivative became non-finite"}
+                   2: "the state or its derivative became non-finite",
+                   3: "more than {max_steps} steps in one sample (the tolerances cannot be met)"}
 
 
 class SimulationError(RuntimeError):
@@ -120,6 +121,9 @@ class ReferenceSimulation:
     parameters: dict | None = None
     native: bool | None = None
     integrator: str = "scipy"
+    #: the compiled integrator's limit of steps within one 1 ms sample (it takes about 5): a
+    #: run whose tolerances cannot be met fails there instead of running on for hours
+    max_steps_per_sample = 100_000
 
     def __post_init__(self) -> None:
         if self.integrator not in INTEGRATORS:
@@ -385,10 +389,11 @@ class ReferenceSimulation:
                                      self._atol_c.ctypes.data, min(h_last, SAMPLE_TIME))
         y_new = np.empty(self.n_states)
         code, t_end, h = lib.radau_advance(self._solver, t1, *self._u_delayed,
-                                           y_new.ctypes.data)
+                                           y_new.ctypes.data, int(self.max_steps_per_sample))
         if code:
-            raise SimulationError(f"Radau (C) failed at t = {t_end:.9g} s: "
-                                  f"{_RADAU_FAILURES.get(code, f'code {code}')}")
+            reason = _RADAU_FAILURES.get(code, "code {code}").format(
+                code=code, max_steps=self.max_steps_per_sample)
+            raise SimulationError(f"Radau (C) failed at t = {t_end:.9g} s: {reason}")
         if not np.all(np.isfinite(y_new)):
             raise SimulationError("state became non-finite")
         return y_new, max(h, 1e-7)

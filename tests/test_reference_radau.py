@@ -154,6 +154,19 @@ def test_radau_c_step_size_underflow_names_the_time():
     assert np.all(res.data["p_b"] <= 12.5e6)
 
 
+def test_radau_c_stops_on_tolerances_that_cannot_be_met():
+    """rtol 1e-20 (raised to 100 eps, as scipy does) with atol 1e-300: the steps fall to
+    1e-28 s; the run fails at the step limit of its sample instead of running on for ever."""
+    tol = Tolerances(1e-20, 1e-300, 1e-300, 1e-300, 1e-300, 1e-300)
+    sim = ReferenceSimulation("acceleration", "p", duration=0.01, integrator="radau-c",
+                              tolerances=tol)
+    sim.max_steps_per_sample = 2000
+    res = sim.run()
+    assert res.error is not None and "more than 2000 steps in one sample" in res.error
+    assert "Radau (C) failed at t = " in res.error and res.n == 1 and not res.has_nan()
+    assert sim.stats["nstep"] == 2000
+
+
 def test_radau_c_rejects_bad_tolerances_and_unknown_integrators():
     sim = ReferenceSimulation("acceleration", "p", duration=0.01, integrator="radau-c",
                               tolerances=Tolerances(atol_pressure=-1.0))
