@@ -17,9 +17,13 @@ error. Nothing jolts at ``t = 0``.
 
 Radau is a one-step method, so it is simply continued across each sample boundary: it is made to
 end its last step exactly on the boundary, the derivative is re-evaluated with the new held
-commands, and step size, Jacobian and LU factors carry over. The default ``rtol = 1e-5`` is
-converged: ten times tighter tolerances change the dipper position by about 1e-4 um RMS
-(``tests/test_reference.py``), far below 1 um.
+commands, and step size, Jacobian and LU factors carry over. ``integrator="radau-c"`` runs the
+same algorithm compiled, over the whole right-hand side in C (``components/kernels.c``: the
+same numbers as :meth:`ReferenceSimulation.rhs` to the last bit), one call per sample; it
+takes the same steps as scipy up to rounding, at a small fraction of the wall time.
+
+The default ``rtol = 1e-5`` is converged: ten times tighter tolerances change the dipper
+position by about 1e-4 um RMS (``tests/test_reference.py``), far below 1 um.
 """
 
 from __future__ import annotations
