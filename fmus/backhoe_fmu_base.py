@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 import sys
 from operator import attrgetter
+from operator import le as _le
 from typing import Any, ClassVar
 from xml.etree.ElementTree import Element, SubElement
 
@@ -394,13 +395,12 @@ class BackhoeSlave(Fmi2Slave):
                 (n, max(lo, -_MAX), min(hi, _MAX), tol)
                 for n in self._inputs for lo, hi, tol in [self._ranges[n]])
             self._read_inputs = _reader(self._inputs)
-        # fast path: one chained comparison per input (NaN and inf fail it: the bounds are
-        # finite), the details only when something is off
+            self._lows = tuple(c[1] for c in checked)
+            self._highs = tuple(c[2] for c in checked)
+        # fast path: lo <= value <= hi for every input, compared in C (NaN and inf fail it:
+        # the bounds are finite), the details only when something is off
         values = self._read_inputs(self)
-        for value, (_, lo, hi, _) in zip(values, checked, strict=True):
-            if not lo <= value <= hi:
-                break
-        else:
+        if all(map(_le, self._lows, values)) and all(map(_le, values, self._highs)):
             return
         for value, (name, lo, hi, tol) in zip(values, checked, strict=True):
             if not math.isfinite(value):
