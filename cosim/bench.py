@@ -17,8 +17,9 @@ and once each, when available:
 
 - **libcosim**: DNV's libcosim running the same SSD variant of the system file (a peer master;
   its worker threads share one Python interpreter with the FMUs);
-- **reference**: the monolithic reference simulation (compiled kernels; with
-  ``reference_python`` also with the Python ones).
+- **reference**: the monolithic reference simulation (the compiled Radau IIA over the compiled
+  right-hand side; with ``reference_scipy`` also scipy's Radau, over the compiled kernels and
+  over the Python ones, as before they existed).
 
 Reports the best real-time factor (wall time / simulated time) of each, ``cosim_rtf /
 floor_rtf``, the microseconds per 1 ms step spent in each instance by each system, whether the
@@ -73,7 +74,7 @@ def _resolve_ssp(path: Path) -> Path:
 def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-pi-hp",
               duration: float | None = None, build_dir: str | Path | None = None,
               repeats: int = 2, libcosim: bool = True, reference: bool = True,
-              baseline: str | Path | None = None, reference_python: bool = False) -> dict:
+              baseline: str | Path | None = None, reference_scipy: bool = False) -> dict:
     from components import native
 
     from .build import build_all, build_floor
@@ -118,7 +119,8 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
         doc["libcosim_rtf"] = _libcosim_rtf(model.folder, variant_name(scenario, controller),
                                             duration)
     if reference:
-        ref = ReferenceSimulation(scenario, controller, duration=duration).run()
+        sim = ReferenceSimulation(scenario, controller, duration=duration)
+        ref = sim.run()
         if ref.error:
             raise RuntimeError(f"bench reference run failed: {ref.error}")
         co = best["cosim"]
@@ -127,14 +129,18 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
         doc.update(reference_rtf=ref.wall_time / duration,
                    position_rms_difference_m=math.sqrt(float(np.mean(diff ** 2))),
                    rms_error_cosim_m=co.metrics().rms, rms_error_reference_m=ref.metrics().rms)
-        if reference_python:
-            slow = ReferenceSimulation(scenario, controller, duration=duration,
-                                       native=False).run()
-            if slow.error:
-                raise RuntimeError(f"bench reference run (Python kernels) failed: {slow.error}")
-            doc["reference_python_rtf"] = slow.wall_time / duration
-            doc["reference_compiled_equals_python"] = all(
-                np.array_equal(ref.data[k], slow.data[k], equal_nan=True) for k in ref.data)
+        doc["reference_integrator"] = sim.integrator
+        if reference_scipy:
+            for key, native_kernels in (("reference_scipy_rtf", True),
+                                        ("reference_scipy_python_rtf", False)):
+                slow = ReferenceSimulation(scenario, controller, duration=duration,
+                                           native=native_kernels, integrator="scipy").run()
+                if slow.error:
+                    raise RuntimeError(f"bench reference run ({key}) failed: {slow.error}")
+                doc[key] = slow.wall_time / duration
+                d = slow.x_dipper[:ref.n] - ref.x_dipper[:slow.n]
+                doc[key.replace("_rtf", "_position_rms_difference_m")] = math.sqrt(
+                    float(np.mean(d ** 2)))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench.json").write_text(json.dumps(doc, indent=2) + "\n")
@@ -176,11 +182,14 @@ def format_bench(doc: dict) -> str:
         lines.append(f"libcosim real-time factor       {doc['libcosim_rtf']:.3f}  "
                      "(the same SSD variant)")
     if "reference_rtf" in doc:
-        lines.append(f"reference real-time factor      {doc['reference_rtf']:.3f}")
-        if "reference_python_rtf" in doc:
-            same = "identical" if doc["reference_compiled_equals_python"] else "DIFFERENT"
-            lines.append(f"  with the Python kernels       {doc['reference_python_rtf']:.3f}  "
-                         f"(results {same})")
+        lines.append(f"reference real-time factor      {doc['reference_rtf']:.3f}  "
+                     f"(integrator {doc['reference_integrator']})")
+        for key, what in (("reference_scipy", "scipy's Radau, compiled kernels"),
+                          ("reference_scipy_python", "scipy's Radau, Python kernels")):
+            if f"{key}_rtf" in doc:
+                lines.append(f"  {what:<30}{doc[f'{key}_rtf']:.3f}  (dipper position "
+                             f"{doc[f'{key}_position_rms_difference_m'] * 1e3:.2g} mm RMS "
+                             "from the compiled Radau)")
         lines.append(f"dipper position RMS difference  "
                      f"{doc['position_rms_difference_m'] * 1e3:.4f} mm; RMS tracking error "
                      f"{doc['rms_error_cosim_m']:.4g} m (cosim) vs "

@@ -77,6 +77,9 @@ def _parser() -> argparse.ArgumentParser:
     def common(sp):
         sp.add_argument("--engine", choices=ENGINES, default="cosim",
                         help="simulation engine (default: %(default)s)")
+        sp.add_argument("--integrator", choices=("radau-c", "scipy"), default=None,
+                        help="reference: Radau IIA compiled (default when the compiled "
+                             "kernels are available) or scipy's")
         sp.add_argument("--ssp", type=Path, default=None,
                         help="system file for cosim (default: BackhoeSystem.ssp of the build "
                              "folder, built when missing or stale)")
@@ -189,8 +192,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="alternating runs of the co-simulation and the floor (best counts)")
     b.add_argument("--no-libcosim", action="store_true", help="skip the libcosim run")
     b.add_argument("--no-reference", action="store_true", help="skip the reference run")
-    b.add_argument("--reference-python", action="store_true",
-                   help="also run the reference with the Python kernels (slow)")
+    b.add_argument("--reference-scipy", action="store_true",
+                   help="also run the reference with scipy's Radau, over the compiled and "
+                        "over the Python kernels (slow)")
     b.add_argument("--baseline", type=Path, default=None, metavar="DIR_OR_SSP",
                    help="also alternate the system file of another build (before/after)")
 
@@ -429,7 +433,7 @@ def main(argv: list[str] | None = None) -> int:
         doc = run_bench(args.out, duration=args.duration, build_dir=args.build_dir,
                         repeats=max(1, args.repeats), libcosim=not args.no_libcosim,
                         reference=not args.no_reference, baseline=args.baseline,
-                        reference_python=args.reference_python)
+                        reference_scipy=args.reference_scipy)
         print(format_bench(doc))
         print(f"\nwritten {(args.out / 'bench.json').resolve()}")
         return 0
@@ -449,6 +453,11 @@ def main(argv: list[str] | None = None) -> int:
     if parameters is None:
         return 2
     options = {"parameters": parameters} if parameters else {}
+    if args.integrator is not None:
+        if args.engine != "reference":
+            print("error: --integrator applies to --engine reference only", file=sys.stderr)
+            return 2
+        options["integrator"] = args.integrator
     if args.engine == "cosim":
         replace = {}
         for item in args.replace:

@@ -3,11 +3,12 @@
 This is the yardstick for the co-simulation. All continuous parts - power unit, the four
 valve-cylinder drives, the arm and the load - are one ODE system, assembled from the *same*
 component code the FMUs call (their ``derivatives`` / ``arm_rhs`` forms), and integrated with
-scipy's implicit Radau IIA method at tight tolerances. The PLC is discrete: at every 1 ms sample
-the controller reads the state (quantised positions, dipper pressures, supply pressure), computes
-the four valve commands, and these are held (zero-order hold) over the next millisecond; the
-valves' pure delays (4WRKE 8 ms, optional command delays) are applied to that command record,
-exactly, because they are whole numbers of samples.
+the implicit Radau IIA method at tight tolerances (scipy's algorithm, compiled: see below).
+The PLC is discrete: at every 1 ms sample the controller reads the state (quantised positions,
+dipper pressures, supply pressure), computes the four valve commands, and these are held
+(zero-order hold) over the next millisecond; the valves' pure delays (4WRKE 8 ms, optional
+command delays) are applied to that command record, exactly, because they are whole numbers of
+samples.
 
 Start: static equilibrium. The arm is at rest at the scenario's posture; each drive's chamber
 pressures hold the cylinder force that keeps the arm (and the initial load force) in balance,
@@ -17,10 +18,12 @@ error. Nothing jolts at ``t = 0``.
 
 Radau is a one-step method, so it is simply continued across each sample boundary: it is made to
 end its last step exactly on the boundary, the derivative is re-evaluated with the new held
-commands, and step size, Jacobian and LU factors carry over. ``integrator="radau-c"`` runs the
-same algorithm compiled, over the whole right-hand side in C (``components/kernels.c``: the
-same numbers as :meth:`ReferenceSimulation.rhs` to the last bit), one call per sample; it
-takes the same steps as scipy up to rounding, at a small fraction of the wall time.
+commands, and step size, Jacobian and LU factors carry over. ``integrator="radau-c"`` (the
+default when the compiled kernels are available) runs scipy's algorithm compiled, over the whole
+right-hand side in C (``components/kernels.c``: the same numbers as
+:meth:`ReferenceSimulation.rhs` to the last bit), one call per sample; it takes the same steps
+as scipy up to rounding (the same number of Jacobians and LU factorisations over a second), in
+about a sixteenth of the wall time. ``integrator="scipy"`` runs :class:`scipy.integrate.Radau`.
 
 The default ``rtol = 1e-5`` is converged: ten times tighter tolerances change the dipper
 position by about 1e-4 um RMS (``tests/test_reference.py``), far below 1 um.
@@ -111,11 +114,12 @@ class ReferenceSimulation:
         the same numbers to the last bit, several times faster) or the Python ones; ``None``
         (default) takes the compiled ones when available and ``BACKHOE_NATIVE`` is not 0.
     integrator : str, optional
-        ``"scipy"`` (default): :class:`scipy.integrate.Radau` over :meth:`rhs`; ``"radau-c"``:
-        the same Radau IIA algorithm (order 5, scipy's step-size control, Newton iteration and
-        Jacobian policy, adaptive finite-difference Jacobian) compiled with the whole
-        right-hand side (``components/kernels.c``); needs the compiled kernels. Same
-        tolerances, results within the tolerances' effect (``tests/test_reference_radau.py``).
+        ``"radau-c"``: scipy's Radau IIA algorithm (order 5, its step-size control, Newton
+        iteration and Jacobian policy, adaptive finite-difference Jacobian) compiled with the
+        whole right-hand side (``components/kernels.c``), which needs the compiled kernels;
+        ``"scipy"``: :class:`scipy.integrate.Radau` over :meth:`rhs`. Same tolerances, the same
+        decisions up to rounding (``tests/test_reference_radau.py``). ``None`` (default):
+        ``"radau-c"`` when the compiled kernels are in use, else ``"scipy"``.
     """
 
     scenario: Scenario | str
@@ -124,13 +128,13 @@ class ReferenceSimulation:
     duration: float | None = None
     parameters: dict | None = None
     native: bool | None = None
-    integrator: str = "scipy"
+    integrator: str | None = None
     #: the compiled integrator's limit of steps within one 1 ms sample (it takes about 5): a
     #: run whose tolerances cannot be met fails there instead of running on for hours
     max_steps_per_sample = 100_000
 
     def __post_init__(self) -> None:
-        if self.integrator not in INTEGRATORS:
+        if self.integrator is not None and self.integrator not in INTEGRATORS:
             raise ParameterError(f"integrator = {self.integrator!r}: expected one of "
                                  f"{', '.join(INTEGRATORS)}")
         if isinstance(self.scenario, str):
@@ -187,6 +191,8 @@ class ReferenceSimulation:
         elif self.integrator == "radau-c":
             raise NativeUnavailable("integrator='radau-c' needs the compiled kernels: "
                                     f"{_native_status()}")
+        if self.integrator is None:
+            self.integrator = "radau-c" if self._lib is not None else "scipy"
         self.stats = None   # counters of the radau-c solver after a run
         self._solver = None
 
