@@ -47,6 +47,13 @@ def _key(s: str, c: str) -> str:
     return f"{s}/{c}"
 
 
+def default_integrator() -> str:
+    """The integrator a reference run uses by default here (see :class:`ReferenceSimulation`)."""
+    from components.native import library
+
+    return "radau-c" if library() is not None else "scipy"
+
+
 def measure_spread(out: str | Path, factors=FACTORS, jobs: int | None = None,
                    duration: float | None = None, progress: bool = True) -> dict:
     """Reference campaigns at every tolerance level into ``out/tol-<factor>``; the spread.
@@ -70,7 +77,8 @@ def measure_spread(out: str | Path, factors=FACTORS, jobs: int | None = None,
         Campaign("reference", list(SCENARIO_NAMES), list(LAW_NAMES), folder, jobs=jobs,
                  duration=duration, progress=progress, options=opts, timeout=limit).run()
         folders[f] = folder
-    doc = {"factors": list(factors), "duration": duration, "runs": {}}
+    doc = {"factors": list(factors), "duration": duration,
+           "integrator": default_integrator(), "runs": {}}
     for s in SCENARIO_NAMES:
         for c in LAW_NAMES:
             res = [RunResult.read_csv(folders[f] / f"{s}_{c}.csv") for f in factors]

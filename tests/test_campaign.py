@@ -10,7 +10,7 @@ import math
 import pytest
 
 from components.metrics import THESIS_TABLE_8_1
-from cosim.agreement import judge, load_spread
+from cosim.agreement import default_integrator, judge, load_spread
 from cosim.campaign import format_table, run_campaign
 from cosim.results import RunResult
 from cosim.scenarios import CONTROLLERS, SCENARIOS
@@ -85,9 +85,9 @@ SPREAD = load_spread()
 DISAGREES = {
     ("acceleration", "3smc"): "RMS 5.7 % (bound 5 %), peak 9.7 % (5 %), position 0.71 mm "
                               "(0.22 mm)",
-    ("progressive", "3smc"): "peak 14.4 % (bound 13.2 %), position 0.38 mm (0.32 mm)",
+    ("progressive", "3smc"): "position 0.40 mm (bound 0.34 mm)",
     ("abrupt", "p"): "position 0.17 mm (bound 0.05 mm), from the stop after 16 s",
-    ("abrupt", "3smc"): "position 0.49 mm (bound 0.31 mm)",
+    ("abrupt", "3smc"): "position 0.51 mm (bound 0.36 mm)",
 }
 
 
@@ -97,6 +97,7 @@ def test_the_measured_spread_is_of_this_reference(campaign):
     are the campaign's (to round-off where the loop is smooth, within the measured spread
     where it switches: a last-digit difference of another CPU may move a 3SMC run as far as a
     tolerance change does); a stale file fails here."""
+    assert SPREAD.get("integrator", "scipy") == default_integrator()
     rows, _ = campaign
     for (s, c), r in rows.items():
         sp = SPREAD["runs"][f"{s}/{c}"]

@@ -214,8 +214,8 @@ def test_power_unit_steps_are_bit_identical():
 def test_reference_runs_are_bit_identical():
     from cosim.reference import ReferenceSimulation
 
-    runs = [ReferenceSimulation("abrupt", "3smc", duration=0.15, native=n).run()
-            for n in (False, True)]
+    runs = [ReferenceSimulation("abrupt", "3smc", duration=0.15, native=n,
+                                integrator="scipy").run() for n in (False, True)]
     assert not runs[0].error and not runs[1].error
     for key, col in runs[0].data.items():
         assert np.array_equal(col, runs[1].data[key], equal_nan=True), key

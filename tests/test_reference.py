@@ -31,12 +31,15 @@ def test_starts_in_static_equilibrium(scenario):
     assert np.max(np.abs(res.data["p_s"][early] - res.data["p_s"][0])) < 0.1e5
 
 
-def test_reference_is_converged():
-    """Tightening every tolerance 10x changes the dipper position by < 1 um RMS."""
+@pytest.mark.parametrize("integrator", ["radau-c", "scipy"])
+def test_reference_is_converged(integrator):
+    """Tightening every tolerance 10x changes the dipper position by < 1 um RMS, with the
+    compiled Radau (the default) and with scipy's (the fallback)."""
     runs = []
     for factor in (1.0, 10.0):
         sim = ReferenceSimulation("progressive", "vff-pi-hp", duration=1.0,
-                                  tolerances=Tolerances().tightened(factor))
+                                  tolerances=Tolerances().tightened(factor),
+                                  integrator=integrator)
         runs.append(sim.run())
     for r in runs:
         assert r.error is None

@@ -69,7 +69,7 @@ def test_compiled_rhs_is_bit_identical_on_random_states(scenario):
 
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
 def test_compiled_rhs_is_bit_identical_along_a_run(scenario):
-    sim = ReferenceSimulation(scenario, "vff-pi-hp", duration=0.1)
+    sim = ReferenceSimulation(scenario, "vff-pi-hp", duration=0.1, integrator="scipy")
     calls = []
     rhs = sim.rhs
 
@@ -82,21 +82,6 @@ def test_compiled_rhs_is_bit_identical_along_a_run(scenario):
     res = sim.run()
     assert res.error is None
     assert len(calls) > 500 and all(calls)
-
-
-def test_radau_c_is_converged():
-    """tests/test_reference.py::test_reference_is_converged with the compiled integrator."""
-    runs = []
-    for factor in (1.0, 10.0):
-        sim = ReferenceSimulation("progressive", "vff-pi-hp", duration=1.0,
-                                  tolerances=Tolerances().tightened(factor),
-                                  integrator="radau-c")
-        runs.append(sim.run())
-    for r in runs:
-        assert r.error is None and not r.has_nan()
-    diff = runs[0].x_dipper - runs[1].x_dipper
-    assert np.sqrt(np.mean(diff ** 2)) < 1e-6
-    assert np.ptp(runs[0].x_dipper) > 0.02
 
 
 #: bound on the RMS dipper-position difference between radau-c and scipy over 0.3 s: the
