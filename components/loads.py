@@ -16,8 +16,16 @@ import math
 from .errors import InputRangeError
 from .parameters.mechanics import ChainParams, PalletParams
 
+_FMAX = 1.7976931348623157e308
+
 
 def _check_tool(tool_x, tool_y, tool_vx, tool_vy):
+    try:  # fast path: four finite numbers (NaN and infinities fail the comparisons)
+        if (-_FMAX <= tool_x <= _FMAX and -_FMAX <= tool_y <= _FMAX
+                and -_FMAX <= tool_vx <= _FMAX and -_FMAX <= tool_vy <= _FMAX):
+            return (float(tool_x), float(tool_y), float(tool_vx), float(tool_vy))
+    except TypeError:
+        pass
     vals = (tool_x, tool_y, tool_vx, tool_vy)
     names = ("tool_x", "tool_y", "tool_vx", "tool_vy")
     out = []
