@@ -1371,6 +1371,26 @@ static int r_collocation(Radau *R, double h, int *n_iter, double *rate_out, int 
 }
 
 /* Radau._step_impl; returns RD_OK, RD_TOO_SMALL or RD_NOT_FINITE */
+/* the Newton iteration's starting guess Z0 = sol(t + h C) - y from the last step's dense
+ * output (scipy: Z0 = self.sol(t + h * C).T - y), zero before the first step */
+static void r_guess(const Radau *R, double t, double h, const double *y, double *Z)
+{
+    const int n = R->n;
+    if (R->have_sol) {
+        double span = R->t_sol - R->t_old;
+        for (int i = 0; i < 3; i++) {
+            double x = (t + h * RC[i] - R->t_old) / span;
+            double p1 = x, p2 = x * x, p3 = x * x * x;
+            for (int j = 0; j < n; j++)
+                Z[i * n + j] = (R->Q[3 * j] * p1 + R->Q[3 * j + 1] * p2
+                                + R->Q[3 * j + 2] * p3 + R->y_old[j]) - y[j];
+        }
+    } else {
+        for (int k = 0; k < 3 * n; k++)
+            Z[k] = 0.0;
+    }
+}
+
 static int r_step(Radau *R)
 {
     const int n = R->n;
@@ -1400,20 +1420,7 @@ static int r_step(Radau *R)
             t_new = R->t_bound;
         h = t_new - t;
         h_abs = fabs(h);
-        if (R->have_sol) {
-            /* Z0 = sol(t + h C) - y */
-            double span = R->t_sol - R->t_old;
-            for (int i = 0; i < 3; i++) {
-                double x = (t + h * RC[i] - R->t_old) / span;
-                double p1 = x, p2 = x * x, p3 = x * x * x;
-                for (int j = 0; j < n; j++)
-                    Z[i * n + j] = (R->Q[3 * j] * p1 + R->Q[3 * j + 1] * p2
-                                    + R->Q[3 * j + 2] * p3 + R->y_old[j]) - y[j];
-            }
-        } else {
-            for (int k = 0; k < 3 * n; k++)
-                Z[k] = 0.0;
-        }
+        r_guess(R, t, h, y, Z);
         for (int j = 0; j < n; j++)
             sc[j] = R->atol[j] + fabs(y[j]) * rtol;
         int converged = 0;
@@ -1427,19 +1434,7 @@ static int r_step(Radau *R)
             R->current_jac = 1;
             R->lu_ok = 0;
             /* the next attempt starts again from the guess */
-            if (R->have_sol) {
-                double span = R->t_sol - R->t_old;
-                for (int i = 0; i < 3; i++) {
-                    double x = (t + h * RC[i] - R->t_old) / span;
-                    double p1 = x, p2 = x * x, p3 = x * x * x;
-                    for (int j = 0; j < n; j++)
-                        Z[i * n + j] = (R->Q[3 * j] * p1 + R->Q[3 * j + 1] * p2
-                                        + R->Q[3 * j + 2] * p3 + R->y_old[j]) - y[j];
-                }
-            } else {
-                for (int k = 0; k < 3 * n; k++)
-                    Z[k] = 0.0;
-            }
+            r_guess(R, t, h, y, Z);
         }
         if (!converged) {
             h_abs *= 0.5;
