@@ -164,14 +164,13 @@ class ValveCylinder:
 
     def _block(self) -> list[float]:
         """The parameter block of ``bh_drive_step`` / ``bh_drive_derivatives`` (kernels.c)."""
-        b = self._beta
         a = [0.0] * 9
         for i, row in enumerate(self._a_rows):
             a[3 * i:3 * i + len(row)] = row
         bv = list(self._b_vec) + [0.0] * (3 - len(self._b_vec))
         return [self._ka, self._kb, self._ptr, self._db, self.area_a, self.area_b, self._cl,
                 self._g, self._prel, self._pac, self._pmin, self._pmax, self._va0, self._vb0,
-                self._vmin, b._a, b._inv_bf, b._inv_c, b._c, b._p0, b._pmin,
+                self._vmin, *self._beta.constants(),
                 1.0 if self.n_spool == 3 else 0.0, float(self._ix), *a, *bv]
 
     @property

@@ -39,6 +39,11 @@ class BulkModulus:
         eps = 1.0 / (self._a * (pa / self._p0) ** self._inv_c + 1.0)
         return 1.0 / (self._inv_bf + eps / (self._c * pa))
 
+    def constants(self) -> tuple[float, float, float, float, float, float]:
+        """The precomputed constants in the order of the compiled kernels' blocks
+        (``components/kernels.c``: ``(1 - eps0)/eps0, 1/beta_F, 1/c_ad, c_ad, P0, P_abs_min``)."""
+        return (self._a, self._inv_bf, self._inv_c, self._c, self._p0, self._pmin)
+
     def air_fraction(self, p: float) -> float:
         """Volumetric air fraction ``eps_A`` at gauge pressure ``p`` (eq. 2.44)."""
         pa = max(p + self._p0, self._pmin)
