@@ -258,6 +258,17 @@ enum {
     U_BA, U_BINVBF, U_BINVC, U_BC, U_BP0, U_BPMIN, U_N
 };
 
+/* the oil's constants of a power-unit block, in the drive layout bulk_modulus reads */
+static void pump_beta(const double *P, double *beta)
+{
+    beta[D_BA] = P[U_BA];
+    beta[D_BINVBF] = P[U_BINVBF];
+    beta[D_BINVC] = P[U_BINVC];
+    beta[D_BC] = P[U_BC];
+    beta[D_BP0] = P[U_BP0];
+    beta[D_BPMIN] = P[U_BPMIN];
+}
+
 /*
  * power_unit.PowerUnit._step: n sub-steps of length hs with the swash-plate ZOH d (a00, a01,
  * a10, a11, b0, b1). st: p_s, alpha, alpha_dot, z (in/out, written only when finite).
@@ -270,12 +281,7 @@ static int bh_pump_step(const double *P, const double *d, double *st, double q_l
     const double kp = P[U_KP], ki = P[U_KI], pcmd = P[U_PCMD], cl = P[U_CL], g = P[U_G];
     const double prel = P[U_PREL], pmax = P[U_PMAX], qmax = P[U_QMAX], vc = P[U_VC];
     double beta[D_N];
-    beta[D_BA] = P[U_BA];
-    beta[D_BINVBF] = P[U_BINVBF];
-    beta[D_BINVC] = P[U_BINVC];
-    beta[D_BC] = P[U_BC];
-    beta[D_BP0] = P[U_BP0];
-    beta[D_BPMIN] = P[U_BPMIN];
+    pump_beta(P, beta);
     double ps = st[0], al = st[1], ad_ = st[2], z = st[3];
     double vol_pump = 0.0;
     for (int k = 0; k < n; k++) {
@@ -879,12 +885,7 @@ enum { U_W = U_N, U_ZETA, U_NC };
 static void bh_pump_derivatives(const double *P, const double *y, double q_load, double *dy)
 {
     double beta[D_N];
-    beta[D_BA] = P[U_BA];
-    beta[D_BINVBF] = P[U_BINVBF];
-    beta[D_BINVC] = P[U_BINVC];
-    beta[D_BC] = P[U_BC];
-    beta[D_BP0] = P[U_BP0];
-    beta[D_BPMIN] = P[U_BPMIN];
+    pump_beta(P, beta);
     const double ps = y[0], al = y[1], ad_ = y[2], z = y[3];
     double e = P[U_PCMD] - ps;
     double u_raw = P[U_KP] * e + z;

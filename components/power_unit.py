@@ -151,10 +151,7 @@ class PowerUnit:
         lib = self._lib
         p = self.params
         if p is not self._block_of:   # p_cmd is tunable: the block follows the parameters
-            b = self._beta
-            self._block = lib.block([p.k_p, p.k_i, p.p_cmd, p.c_leak, p.relief_conductance,
-                                     p.p_relief, p.p_ceiling, self.q_max, p.v_control,
-                                     b._a, b._inv_bf, b._inv_c, b._c, b._p0, b._pmin])
+            self._block = lib.block(self.kernel_block())
             self._block_of = p
         if h != self._plan_h:
             n = max(1, math.ceil(h / self.h_max - 1e-9))
@@ -167,6 +164,15 @@ class PowerUnit:
         if bad:
             self._refuse(ps, al)
         self._finish(ps, al, ad_, z, vol_pump, h)
+
+    def kernel_block(self) -> list[float]:
+        """The unit's constants in the layout of the compiled kernels (``U_*`` of
+        ``components/kernels.c``): the step's, then the swash plate's ``w`` and ``zeta`` that
+        only the continuous form (``bh_pump_derivatives``) reads."""
+        p = self.params
+        return [p.k_p, p.k_i, p.p_cmd, p.c_leak, p.relief_conductance, p.p_relief, p.p_ceiling,
+                self.q_max, p.v_control, *self._beta.constants(), 2.0 * math.pi * p.f_swash,
+                p.zeta_swash]
 
     def _refuse(self, ps, al):
         raise FloatingPointError(f"power unit: step produced a non-finite state "

@@ -110,8 +110,8 @@ class ReferenceSimulation:
         same functions as the FMUs'. Checked here: a bad name or value raises
         :class:`~components.errors.ParameterError` naming it.
     native : bool, optional
-        Evaluate the drives and the arm with the compiled kernels (:mod:`components.native`:
-        the same numbers to the last bit, several times faster) or the Python ones; ``None``
+        Evaluate the right-hand side with the compiled kernels (:mod:`components.native`: the
+        same numbers to the last bit, several times faster) or the Python ones; ``None``
         (default) takes the compiled ones when available and ``BACKHOE_NATIVE`` is not 0.
     integrator : str, optional
         ``"radau-c"``: scipy's Radau IIA algorithm (order 5, its step-size control, Newton
@@ -182,10 +182,8 @@ class ReferenceSimulation:
         self._u_delayed = [0.0] * 4
         if self._lib is not None:
             self._arm_block = self.arm.block(self._lib)
-            self._drive_blocks = [(d._cpar, 8 * sl.start)
-                                  for d, sl in zip(self.drives, self._slices, strict=True)]
             self._system = self._lib.system(
-                self._lib.block(self._pump_values()), tuple(d._cpar for d in self.drives),
+                self._lib.block(self.hpu.kernel_block()), tuple(d._cpar for d in self.drives),
                 self._arm_block, self._lib.block(self.load.block_values()), self.n_states,
                 tuple(sl.start for sl in self._slices), self._ix, self._il, self.load.n_states)
         elif self.integrator == "radau-c":
@@ -222,9 +220,11 @@ class ReferenceSimulation:
         return y
 
     def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
-        """Time derivative of the whole state with the held (delayed) valve commands."""
+        """Time derivative of the whole state with the held (delayed) valve commands: with the
+        compiled kernels :meth:`rhs_compiled` (the same numbers), else the components' Python
+        continuous forms below."""
         if self._lib is not None:
-            return self._rhs_native(y)
+            return self.rhs_compiled(y)
         dy = np.empty_like(y)
         ix = self._ix
         xs = y[ix:ix + 4].tolist()
@@ -246,41 +246,6 @@ class ReferenceSimulation:
         if self.load.n_states:
             dy[self._il:] = self.load.derivatives(tool, yl)
         return dy
-
-    def _rhs_native(self, y: np.ndarray) -> np.ndarray:
-        """:meth:`rhs` with the drives, the tool point and the arm in the compiled kernels, on
-        the state's buffer: the same operations in the same order."""
-        lib = self._lib
-        y = np.ascontiguousarray(y, dtype=float)
-        dy = np.empty_like(y)
-        ya, dya = y.ctypes.data, dy.ctypes.data
-        ix = self._ix
-        yl = y.tolist()
-        p_s = yl[0]
-        u = self._u_delayed
-        forces = [0.0] * 4
-        q_s = 0.0
-        for i, (block, offset) in enumerate(self._drive_blocks):
-            forces[i], q = lib.drive_derivatives_into(block, ya + offset, u[i], p_s, yl[ix + i],
-                                                      yl[ix + 4 + i], dya + offset)
-            q_s += q
-        dy[:4] = self.hpu.derivatives(yl[:4], q_s)
-        arm = self._arm_block
-        tool = lib.tool_into(arm, ya + 8 * ix)
-        yl = y[self._il:]
-        ft = self.load.force(tool, yl)
-        dy[ix:ix + 4] = y[ix + 4:ix + 8]
-        lib.arm_accel_into(arm, ya + 8 * ix, *forces, ft[0], ft[1], dya + 8 * (ix + 4))
-        if self.load.n_states:
-            dy[self._il:] = self.load.derivatives(tool, yl)
-        return dy
-
-    def _pump_values(self) -> list[float]:
-        """The power unit's block of the compiled continuous form (``bh_pump_derivatives``)."""
-        p, b = self.pu_params, self.hpu._beta
-        return [p.k_p, p.k_i, p.p_cmd, p.c_leak, p.relief_conductance, p.p_relief, p.p_ceiling,
-                self.hpu.q_max, p.v_control, b._a, b._inv_bf, b._inv_c, b._c, b._p0, b._pmin,
-                2.0 * math.pi * p.f_swash, p.zeta_swash]
 
     def rhs_compiled(self, y: np.ndarray) -> np.ndarray:
         """:meth:`rhs` evaluated wholly in C (``bh_system_rhs``, the right-hand side of the

@@ -57,7 +57,7 @@ def test_compiled_rhs_is_bit_identical_on_random_states(scenario):
         for sim in sims:
             sim._u_delayed = u
         c = sims[0].rhs_compiled(y)
-        assert np.array_equal(c, sims[0].rhs(0.0, y)), y      # drives and arm in C
+        assert np.array_equal(c, sims[0].rhs(0.0, y)), y      # rhs with the kernels
         assert np.array_equal(c, sims[1].rhs(0.0, y)), y      # all Python
         tool = sims[0]._lib.tool_into(sims[0]._arm_block,
                                       y.ctypes.data + 8 * sims[0].arm_index)
@@ -70,12 +70,14 @@ def test_compiled_rhs_is_bit_identical_on_random_states(scenario):
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
 def test_compiled_rhs_is_bit_identical_along_a_run(scenario):
     sim = ReferenceSimulation(scenario, "vff-pi-hp", duration=0.1, integrator="scipy")
+    python = ReferenceSimulation(scenario, "vff-pi-hp", duration=0.1, native=False)
     calls = []
     rhs = sim.rhs
 
     def checked(t, y):
         dy = rhs(t, y)
-        calls.append(np.array_equal(dy, sim.rhs_compiled(y)))
+        python._u_delayed = sim._u_delayed
+        calls.append(np.array_equal(dy, python.rhs(t, y)))
         return dy
 
     sim.rhs = checked   # the scipy solver evaluates the model through this
@@ -128,7 +130,7 @@ def test_radau_c_step_size_underflow_names_the_time():
     values = dip._block()
     values[7], values[8] = float("nan"), 12.5e6      # relief conductance, relief pressure
     blocks = tuple(lib.block(values) if d is dip else d._cpar for d in sim.drives)
-    sim._system = lib.system(lib.block(sim._pump_values()), blocks, sim._arm_block,
+    sim._system = lib.system(lib.block(sim.hpu.kernel_block()), blocks, sim._arm_block,
                              lib.block(sim.load.block_values()), sim.n_states,
                              tuple(sl.start for sl in sim._slices), sim._ix, sim._il,
                              sim.load.n_states)
