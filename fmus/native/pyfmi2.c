@@ -918,6 +918,10 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     return st;
 }
 
+/* fmi2Terminate returns fmi2OK unless terminating itself fails: the slave's summary of the
+ * run's earlier warnings (clamped inputs) is logged with its own status, but each of those
+ * warnings was returned by the call it happened in, and hosts such as the FMU container
+ * count any status but fmi2OK at termination as a failure to terminate. */
 fmi2Status fmi2Terminate(fmi2Component c)
 {
     Instance *in = c;
@@ -925,7 +929,7 @@ fmi2Status fmi2Terminate(fmi2Component c)
         return fmi2Error;
     fmi2Status st = simple_call(in, M_TERMINATE, "fmi2Terminate", NULL, 0);
     in->mode = MODE_TERMINATED;
-    return st;
+    return st == fmi2Warning ? fmi2OK : st;
 }
 
 fmi2Status fmi2Reset(fmi2Component c)
