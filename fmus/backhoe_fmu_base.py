@@ -78,6 +78,25 @@ UNITS: dict[str, dict[str, float]] = {
 _MAX = sys.float_info.max
 """The largest finite float: ``-_MAX <= v <= _MAX`` is False exactly for NaN and +-inf."""
 
+TICKS_PER_SECOND = 1e9
+"""Resolution of the FMUs' clock: times and step sizes are whole nanoseconds (:func:`on_grid`)."""
+
+
+def on_grid(t: float) -> float:
+    """``t`` (s) rounded to the nearest whole number of nanoseconds.
+
+    Hosts represent the same communication point differently: ``n * h`` (our master),
+    ``ns * 1e-9`` (libcosim's integer nanoseconds), a running sum ``t += h`` (Ecos, the FMU
+    container). They differ in the last bit for many steps, and a switching law (3SMC)
+    amplifies a last-bit change of the reference into another limit cycle: the same system
+    gave RMS errors 2-4 % apart in three hosts. On the grid, every host gives the models the
+    same double (``k / 1e9``, correctly rounded) until a running sum has drifted by half a
+    nanosecond (after some 10^5 steps of 1 ms). A time off the grid moves by at most 0.5 ns; a
+    time too large for the grid, or not finite, is returned as it is.
+    """
+    ticks = t * TICKS_PER_SECOND
+    return round(ticks) / TICKS_PER_SECOND if -2.0**53 < ticks < 2.0**53 else t
+
 
 def _single(name: str):
     """A reader of one attribute that returns a 1-tuple (as attrgetter does for several)."""
@@ -179,13 +198,6 @@ class BackhoeSlave(Fmi2Slave):
                                   math.inf if hi is None else hi, float(clamp))
         elif causality == Fmi2Causality.output:
             self._outputs.append(name)
-
-    def set_input_range(self, name: str, lo: float, hi: float) -> None:
-        """Narrow the run-time range of input ``name`` (e.g. to the selected drive's stroke);
-        the declared ``min``/``max`` stay as they are."""
-        _, _, tol = self._ranges[name]
-        self._ranges[name] = (lo, hi, tol)
-        self._checked = ()
 
     def register_variable(self, var, nested: bool = True) -> None:
         super().register_variable(var, nested)
@@ -315,7 +327,7 @@ class BackhoeSlave(Fmi2Slave):
 
     # ------------------------------------------------------------------ life cycle
     def setup_experiment(self, start_time: float, stop_time, tolerance) -> None:
-        self.time = float(start_time)
+        self.time = on_grid(float(start_time))
         self._init_stale = True
 
     def enter_initialization_mode(self) -> None:
@@ -355,9 +367,10 @@ class BackhoeSlave(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
-            t, h = float(current_time), float(step_size)
+            t, h = on_grid(float(current_time)), float(step_size)
             if not 0.0 < h <= _MAX:
                 raise InputRangeError(f"step size must be > 0 s, got {step_size!r}")
+            h = on_grid(h) or h  # a step below 1 ns stays as it is
             self.check_inputs(t)
             rollback = self.rollback_on_bad_output
             if rollback:
@@ -380,7 +393,7 @@ class BackhoeSlave(Fmi2Slave):
             self.log(f"{self.instance_name} at t = {current_time:.6g} s: {exc}",
                      Fmi2Status.error)
             return False
-        self.time = t + h
+        self.time = on_grid(t + h)
         return True
 
     def check_inputs(self, t: float) -> None:

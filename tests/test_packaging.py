@@ -47,8 +47,23 @@ def test_a_plain_import_of_a_bundled_package_is_refused():
 
 
 def test_the_bundle_holds_the_run_time_code_only():
-    files = bundle_sources(wrapper_path("ValveCylinder"))
+    files = bundle_sources(wrapper_path("DipperDrive"))
     assert "components/drive.py" in files and "fmus/backhoe_valve_cylinder.py" in files
     assert "fmus/backhoe_fmu_base.py" in files and "pythonfmu/fmi2slave.py" in files
     assert not any(f.startswith("components/analysis") for f in files)
     assert not any("backhoe_controller" in f for f in files)
+
+
+def test_the_fmus_clock_is_the_same_in_every_host():
+    """Our master's ``n * h``, libcosim's ``ns * 1e-9`` and a running sum ``t += h`` (Ecos, the
+    FMU container) differ in the last bit; on the nanosecond grid they are one double."""
+    from fmus.backhoe_fmu_base import on_grid
+
+    t = 0.0
+    for n in range(1, 100_001):
+        t += 1e-3
+        assert on_grid(n * 1e-3) == on_grid(n * 1_000_000 * 1e-9) == on_grid(t) == n / 1000
+    assert on_grid(1.0 / 3.0) == pytest.approx(1.0 / 3.0, abs=5e-10)
+    assert on_grid(1e-3) == 1e-3 and on_grid(0.0) == 0.0
+    for odd in (float("nan"), float("inf"), 1e300):
+        assert on_grid(odd) is odd   # unchanged
