@@ -61,9 +61,10 @@ def measure_spread(out: str | Path, factors=FACTORS, jobs: int | None = None,
     Returns (and writes to ``out/reference_spread.json``) ``{"factors": [...], "runs":
     {"scenario/controller": {"rms": [...], "peak": [...], **spread_of(...)}}}``.
     """
+    from components.experiments import get_scenario
+
     from .campaign import Campaign
     from .runner import default_timeout
-    from .scenarios import get_scenario
 
     out = Path(out)
     folders = {}

@@ -76,9 +76,9 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
               repeats: int = 2, libcosim: bool = True, reference: bool = True,
               baseline: str | Path | None = None, reference_scipy: bool = False) -> dict:
     from components import native
+    from components.experiments import get_scenario
 
     from .build import build_all, build_floor
-    from .scenarios import get_scenario
 
     duration = get_scenario(scenario).duration if duration is None else float(duration)
     model = build_all(build_dir, quiet=True)

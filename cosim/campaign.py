@@ -183,7 +183,7 @@ class Campaign:
         self.skipped: list[dict] = []
 
     def jobs_to_run(self) -> list[Job]:
-        from .scenarios import get_scenario
+        from components.experiments import get_scenario
 
         jobs = []
         for s in self.scenarios:

@@ -39,12 +39,12 @@ import sys
 from pathlib import Path
 
 from components.errors import ParameterError
+from components.experiments import SCENARIOS
 from components.parameters.control import PParams, VffPiHpParams
-from components.parameters.names import CYLINDERS
+from components.parameters.names import CYLINDERS, LAW_NAMES
 
 from .calibrate import NOISE_P, NOISE_X
 from .campaign import ENGINES, Campaign, CampaignError, format_table
-from .scenarios import CONTROLLERS, SCENARIOS
 
 
 def parameter_options(sp) -> None:
@@ -106,7 +106,7 @@ def _parser() -> argparse.ArgumentParser:
     common(c)
     c.add_argument("--scenario", action="append", choices=list(SCENARIOS),
                    help="scenario (repeat for several; default: all three)")
-    c.add_argument("--controller", action="append", choices=CONTROLLERS,
+    c.add_argument("--controller", action="append", choices=LAW_NAMES,
                    help="controller (repeat for several; default: all three)")
     c.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
     c.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -114,7 +114,7 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run one scenario with one controller")
     common(r)
     r.add_argument("--scenario", required=True, choices=list(SCENARIOS))
-    r.add_argument("--controller", required=True, choices=CONTROLLERS)
+    r.add_argument("--controller", required=True, choices=LAW_NAMES)
 
     a = sub.add_parser("analyze", help="linear design analysis, QP plots and workspace")
     a.add_argument("--out", type=Path, default=Path("analysis"),
@@ -219,7 +219,7 @@ def _parser() -> argparse.ArgumentParser:
                         help="simulation engine (default: %(default)s)")
         sp.add_argument("--scenario", action="append", choices=list(SCENARIOS),
                         help="scenario (repeat for several; default: progressive)")
-        sp.add_argument("--controller", action="append", choices=CONTROLLERS,
+        sp.add_argument("--controller", action="append", choices=LAW_NAMES,
                         help="controller (repeat for several; default: all three)")
         sp.add_argument("--duration", type=float, default=None,
                         help="simulated time of each run in s (default: the scenario's)")

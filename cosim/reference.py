@@ -42,6 +42,7 @@ from scipy.integrate import Radau
 from components.controllers import make_controller
 from components.drive import ValveCylinder
 from components.errors import InputRangeError, ParameterError
+from components.experiments import Scenario, get_scenario
 from components.loads import ChainLoad, NoLoad, PalletLoad, make_load
 from components.mechanics import arm_model, holding_forces
 from components.mechanics.integration import accel_kernel
@@ -53,7 +54,6 @@ from components.power_unit import PowerUnit
 from components.trajectory import Trajectory
 
 from .results import RunResult
-from .scenarios import Scenario, get_scenario
 from .system import POSTURE, builder_args, check_overrides
 
 SAMPLE_TIME = 1e-3

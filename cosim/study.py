@@ -509,7 +509,7 @@ class Study:
 
     def _acts(self, target: str, scenario: str) -> bool:
         """Whether ``target`` acts in ``scenario`` (a load's parameter only with that load)."""
-        from .scenarios import get_scenario
+        from components.experiments import get_scenario
 
         loads = (self.loads or {}).get(target)
         return not loads or get_scenario(scenario).load in loads
@@ -520,7 +520,7 @@ class Study:
         return sample_overrides(keep, self.fixed)
 
     def jobs(self) -> list[tuple[Sample, Job]]:
-        from .scenarios import get_scenario
+        from components.experiments import get_scenario
 
         out = []
         for sc in self.scenarios:

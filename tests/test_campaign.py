@@ -9,11 +9,12 @@ import math
 
 import pytest
 
+from components.experiments import SCENARIOS
 from components.metrics import THESIS_TABLE_8_1
+from components.parameters.names import LAW_NAMES
 from cosim.agreement import default_integrator, judge, load_spread
 from cosim.campaign import format_table, run_campaign
 from cosim.results import RunResult
-from cosim.scenarios import CONTROLLERS, SCENARIOS
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +47,7 @@ def test_all_nine_runs_finish_without_nan(campaign):
 
 def assert_thesis_conclusion(rows):
     for s in SCENARIOS:
-        rms = {c: rows[(s, c)]["rms_error_m"] for c in CONTROLLERS}
+        rms = {c: rows[(s, c)]["rms_error_m"] for c in LAW_NAMES}
         # VFF-PI-HP best, 3SMC second, P worst by an order of magnitude
         assert rms["vff-pi-hp"] < rms["3smc"] < rms["p"], (s, rms)
         assert rms["p"] > 10.0 * rms["3smc"], (s, rms)
@@ -67,7 +68,7 @@ def test_each_rms_within_factor_3_of_table_8_1(campaign):
         assert 1 / 3 < ratio < 3, (key, ratio)
 
 
-RUNS = [(s, c) for s in SCENARIOS for c in CONTROLLERS]
+RUNS = [(s, c) for s in SCENARIOS for c in LAW_NAMES]
 # The reference's own spread per run: its RMS and peak errors and dipper position at default,
 # 10x and 100x tighter tolerances (python -m cosim agreement, cosim/agreement.py). The quantised
 # and, with 3SMC, switching loop moves by up to tenths of a millimetre when only the

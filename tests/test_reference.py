@@ -7,9 +7,10 @@ import sys
 import numpy as np
 import pytest
 
+from components.experiments import SCENARIOS
+from components.parameters.names import LAW_NAMES
 from cosim.reference import ReferenceSimulation, Tolerances
 from cosim.results import RunResult
-from cosim.scenarios import CONTROLLERS, SCENARIOS
 
 
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
@@ -49,7 +50,7 @@ def test_reference_is_converged(integrator):
     assert np.ptp(runs[0].x_dipper) > 0.02
 
 
-@pytest.mark.parametrize("controller", CONTROLLERS)
+@pytest.mark.parametrize("controller", LAW_NAMES)
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
 def test_short_runs_are_finite(scenario, controller):
     res = ReferenceSimulation(scenario, controller, duration=0.2).run()

@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from components import native
+from components.experiments import SCENARIOS
+from components.parameters.names import LAW_NAMES
 from cosim.reference import ReferenceSimulation, SimulationError, Tolerances
-from cosim.scenarios import CONTROLLERS, SCENARIOS
 
 pytestmark = pytest.mark.skipif(native.library() is None,
                                 reason=f"compiled kernels not available: {native.status()}")
@@ -92,7 +93,7 @@ def test_compiled_rhs_is_bit_identical_along_a_run(scenario):
 AGREEMENT = 1e-10
 
 
-@pytest.mark.parametrize("controller", CONTROLLERS)
+@pytest.mark.parametrize("controller", LAW_NAMES)
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
 def test_radau_c_agrees_with_scipy(scenario, controller):
     res = {}

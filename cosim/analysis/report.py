@@ -20,6 +20,7 @@ from pathlib import Path
 from components.analysis.linear import linear_drive, step_comparison, worst_case
 from components.analysis.qp import valve_limits
 from components.analysis.workspace import tool_workspace
+from components.experiments import SCENARIOS
 from components.parameters.control import PParams, VffPiHpParams
 from components.parameters.hydraulics import BAR, drive_params
 from components.parameters.mechanics import ChainParams, PalletParams
@@ -27,7 +28,6 @@ from components.parameters.names import CYLINDERS
 
 from ..campaign import run_campaign
 from ..results import RunResult
-from ..scenarios import SCENARIOS
 from . import linear as loops
 from .qp import plot_qp, qp_path_from_result
 from .workspace import plot_workspace

@@ -13,10 +13,10 @@ import numpy as np
 
 from components.analysis.workspace import Workspace, arm_outline
 from components.errors import InputRangeError
+from components.experiments import SCENARIOS
 from components.parameters.mechanics import ArmParams
 
 from ..plots import save_figure
-from ..scenarios import SCENARIOS
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
