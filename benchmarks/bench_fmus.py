@@ -3,7 +3,7 @@ one getReal of all outputs after each step (what a master does per FMU per step)
 
 Run: ``python benchmarks/bench_fmus.py [--build-dir DIR]`` (builds the FMUs when missing). Prints
 the best of three repeats of 3000 steps, with the Python kernels (``BACKHOE_NATIVE=0`` while the
-FMU is initialised) and with the compiled ones, in turn; targets: ValveCylinder <= 40 us,
+FMU is initialised) and with the compiled ones, in turn; targets: DipperDrive <= 40 us,
 BackhoeMechanics <= 120 us, the others <= 20 us.
 """
 
@@ -23,10 +23,10 @@ from components.parameters.names import CYLINDERS  # noqa: E402
 from cosim.build import build_all  # noqa: E402
 
 N = 3000
-TARGET = {"ValveCylinder": 40.0, "BackhoeMechanics": 120.0}
+TARGET = {"DipperDrive": 40.0, "BackhoeMechanics": 120.0}
 INIT = {
     "HydraulicPowerUnit": {},
-    "ValveCylinder": {"drive": "dipper", "x": 0.3, "f_hold": -2e4, "u": 10.0},
+    "DipperDrive": {"x": 0.3, "f_hold": -2e4, "u": 10.0},
     "BackhoeMechanics": {"x0_boom": 0.1, "x0_extender": 0.02},
     "Payload": {"kind": "pallet", "tool_y": -0.8},
     "Trajectory": {"profile": "progressive"},

@@ -93,20 +93,35 @@ def _locked(folder: Path):
 
 def system_files(fmu_paths: dict[str, Path], parameters: dict | None = None
                  ) -> dict[str, bytes]:
-    """The ``.ssd`` files of the system: the default run and one variant per run, with
-    ``parameters`` (``{instance: {name: value}}``) over every run's."""
-    def ssd(scenario: str, controller: str) -> bytes:
-        from .scenarios import get_scenario
+    """The files of the system at the root of the SSP, with ``parameters`` (``{instance: {name:
+    value}}``) over every run's.
 
-        return write_ssd(backhoe.SYSTEM_NAME,
-                         backhoe.instances(scenario, controller, parameters),
-                         backhoe.connections(), fmu_paths, order=backhoe.COUPLING_ORDER,
-                         stop_time=get_scenario(scenario).duration,
-                         step_size=backhoe.STEP_SIZE)
+    ``SystemStructure.ssd`` holds one parameter set per run of Table 8.1, each named after its
+    variant (``abrupt_p``, ...) on every instance, the default run's first; each variant
+    ``<scenario>_<controller>.ssd`` holds its own set only. A host that applies sets by name
+    (Ecos) runs any variant from the one file, a host that applies each component's first set
+    (libcosim) runs the default from it and a variant from its ``.ssd``, and a host that
+    applies none runs the default from the FMUs' start values. ``<variant>.json`` describes the
+    same run for the FMU container (:mod:`cosim.fmucontainer`), which takes no SSP parameters.
+    """
+    from components.experiments import get_scenario
 
-    files = {DEFAULT_SSD: ssd(*backhoe.DEFAULT_RUN)}
-    for scenario, controller in backhoe.runs():
-        files[f"{backhoe.variant_name(scenario, controller)}.ssd"] = ssd(scenario, controller)
+    from .fmucontainer import container_json
+
+    order = [backhoe.DEFAULT_RUN] + [r for r in backhoe.runs() if r != backhoe.DEFAULT_RUN]
+    sets = backhoe.parameter_sets(order, parameters)
+
+    def ssd(run: tuple[str, str], names) -> bytes:
+        return write_ssd(backhoe.SYSTEM_NAME, backhoe.instances(), backhoe.connections(),
+                         fmu_paths, {n: sets[n] for n in names}, order=backhoe.COUPLING_ORDER,
+                         stop_time=get_scenario(run[0]).duration, step_size=backhoe.STEP_SIZE)
+
+    files = {DEFAULT_SSD: ssd(backhoe.DEFAULT_RUN, list(sets))}
+    for run in backhoe.runs():
+        name = backhoe.variant_name(*run)
+        files[f"{name}.ssd"] = ssd(run, [name])
+        files[f"{name}.json"] = container_json(name, backhoe.instances(), backhoe.connections(),
+                                               sets[name], backhoe.RECORDED, backhoe.STEP_SIZE)
     return files
 
 
@@ -224,24 +239,42 @@ def _build_set(out, wrappers: dict[str, tuple[Path, tuple[Path, ...]]], force: b
             write_ssp(ssp, ssds, paths, folder)
             manifest["system"] = h.hexdigest()
             manifest_file.write_text(json.dumps(manifest, indent=2))
-            say(f"built      {ssp} ({len(ssds)} variants) and {folder}/")
+            variants = sum(name.endswith(".ssd") for name in ssds)
+            say(f"built      {ssp} ({variants} system descriptions) and {folder}/")
         else:
             say(f"up to date {ssp}")
     return Built(paths, ssp, folder)
 
 
 def interface_table(fmu_paths: dict[str, Path]) -> str:
-    """Markdown table of every FMU's variables, generated from the modelDescription files."""
+    """Markdown table of every FMU's variables, generated from the modelDescription files.
+
+    The four drive FMUs share their variables: they are one group of rows, and where their
+    values differ (stroke ranges, start values) the cell gives each drive's, in the order of the
+    FMU column."""
     from fmpy import read_model_description
 
+    from fmus import DRIVE_TYPES
+
+    groups: list[list[str]] = []
+    for fmu_type in FMU_TYPES:
+        if fmu_type in DRIVE_TYPES.values():
+            if fmu_type == next(iter(DRIVE_TYPES.values())):
+                groups.append(list(DRIVE_TYPES.values()))
+        else:
+            groups.append([fmu_type])
     lines = ["| FMU | variable | causality | unit | min | max | start | description |",
              "|---|---|---|---|---|---|---|---|"]
-    for fmu_type in FMU_TYPES:
-        md = read_model_description(str(fmu_paths[fmu_type]))
-        for v in md.modelVariables:
-            cells = ["" if x is None else str(x) for x in (v.start, v.min, v.max)]
-            lines.append(f"| {fmu_type} | `{v.name}` | {v.causality} | {v.unit or ''} | "
-                         f"{cells[1]} | {cells[2]} | {cells[0]} | {v.description or ''} |")
+    for group in groups:
+        mds = [read_model_description(str(fmu_paths[t])).modelVariables for t in group]
+        for rows in zip(*mds, strict=True):
+            v = rows[0]
+            cells = []
+            for attr in ("min", "max", "start"):
+                values = ["" if getattr(r, attr) is None else str(getattr(r, attr)) for r in rows]
+                cells.append(values[0] if len(set(values)) == 1 else " / ".join(values))
+            lines.append(f"| {', '.join(group)} | `{v.name}` | {v.causality} | {v.unit or ''} | "
+                         f"{cells[0]} | {cells[1]} | {cells[2]} | {v.description or ''} |")
     return "\n".join(lines) + "\n"
 
 

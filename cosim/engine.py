@@ -16,24 +16,13 @@ import tempfile
 import time
 from pathlib import Path
 
+from components.experiments import get_scenario
 from components.parameters.names import CYLINDERS
 
 from .master import CosimError, Execution
 from .results import RunResult
-from .scenarios import get_scenario
 from .ssp import SystemDescriptionError, check_system, read_system, replace_fmu
-from .system import check_overrides, run_parameters
-
-RECORDED = {
-    **{c: ["q_s"] for c in CYLINDERS},
-    "traj": ["x_ref", "v_ref", "a_ref"],
-    "arm": [f"x_{c}" for c in CYLINDERS] + [f"v_{c}" for c in CYLINDERS]
-    + ["tool_x", "tool_y"],
-    "dipper": ["p_a", "p_b", "f", "x_v", "q_s"],
-    "hpu": ["p_s", "swash"],
-    "ctrl": [f"u_{c}" for c in CYLINDERS],
-    "load": ["f_x", "f_y"],
-}
+from .system import RECORDED, check_overrides, run_parameters
 
 
 def ensure_built(ssp: str | Path | None = None, build_dir: str | Path | None = None) -> Path:

@@ -43,6 +43,11 @@ OSP_ANNOTATION = "com.opensimulationplatform"
 DEFAULT_SSD = "SystemStructure.ssd"
 
 
+def _q(prefix: str, tag: str) -> str:
+    """The qualified tag ``{namespace}tag`` of ``prefix:tag``."""
+    return f"{{{NS[prefix]}}}{tag}"
+
+
 class SystemDescriptionError(ValueError):
     """The system file is invalid or inconsistent with its FMUs; the message names the part."""
 
@@ -88,8 +93,11 @@ class ConnectorSpec:
 class ComponentSpec:
     name: str
     fmu_path: Path
+    #: the parameter values applied: those of the chosen set (:func:`read_system`)
     parameters: dict[str, float | str] = field(default_factory=dict)
     connectors: tuple[ConnectorSpec, ...] = ()
+    #: every parameter set of the component: ``{set name: {parameter: value}}``, in order
+    parameter_sets: dict[str, dict] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -123,6 +131,8 @@ class SystemSpec:
     order: tuple[str, ...] = ()
     #: fixed communication step from the default experiment's annotation (s), if any
     step_size: float | None = None
+    #: the parameter set applied by name, or ``None``: each component's first set
+    parameter_set: str | None = None
 
 
 # ---------------------------------------------------------------------- reading
@@ -213,6 +223,71 @@ def _float(text: str | None, what: str) -> float:
         raise SystemDescriptionError(f"{what}: {text!r} is not a number") from None
 
 
+def _parameter_values(pset, what: str) -> dict[str, float | str | int]:
+    """The values of one ``ssv:ParameterSet`` element (``what`` names it in errors)."""
+    from lxml import etree
+
+    params: dict[str, float | str | int] = {}
+    for p in pset.findall("ssv:Parameters/ssv:Parameter", NS):
+        pname = p.get("name")
+        where = f"{what}: parameter {pname}"
+        value = next(iter(p), None)
+        if value is None:
+            raise SystemDescriptionError(f"{where} has no value")
+        kind = etree.QName(value).localname
+        raw = value.get("value")
+        if kind == "String":
+            params[pname] = raw
+        elif kind == "Real":
+            params[pname] = _float(raw, where)
+        elif kind == "Integer":
+            x = _float(raw, where)
+            if x != int(x):
+                raise SystemDescriptionError(f"{where}: Integer value {raw!r}")
+            params[pname] = int(x)
+        elif kind == "Boolean":
+            params[pname] = float(raw in ("true", "1"))
+        else:
+            raise SystemDescriptionError(f"{where}: values of type {kind} are not supported")
+    return params
+
+
+def _parameter_sets(component, name: str, folder: Path) -> dict[str, dict]:
+    """``{set name: {parameter: value}}`` of a component's ``ParameterBinding`` elements, in
+    document order: inline ``ssd:ParameterValues`` or an ``.ssv`` file named by ``source``
+    (relative to the ``.ssd`` file's folder); a binding's ``prefix`` is put before its names.
+    An unnamed set is called ``""``; two sets of one name on a component are an error."""
+    from lxml import etree
+
+    sets: dict[str, dict] = {}
+    for binding in component.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+        source = binding.get("source")
+        if source:
+            rel = PurePosixPath(source)
+            if rel.is_absolute() or ".." in rel.parts or ":" in source:
+                raise SystemDescriptionError(f"component {name}: parameter file {source!r} "
+                                             "escapes the system folder")
+            try:
+                pset = etree.parse(str(folder / rel)).getroot()
+            except (OSError, etree.XMLSyntaxError) as exc:
+                raise SystemDescriptionError(f"component {name}: parameter file {source!r} "
+                                             f"cannot be read: {exc}") from None
+            if etree.QName(pset).text != _q("ssv", "ParameterSet"):
+                raise SystemDescriptionError(f"component {name}: parameter file {source!r} "
+                                             "does not hold an ssv:ParameterSet")
+        else:
+            pset = binding.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+            if pset is None:
+                continue
+        set_name = pset.get("name") or ""
+        what = f"component {name}, parameter set {set_name!r}"
+        if set_name in sets:
+            raise SystemDescriptionError(f"{what}: two parameter sets of this name")
+        prefix = binding.get("prefix") or ""
+        sets[set_name] = {prefix + k: v for k, v in _parameter_values(pset, what).items()}
+    return sets
+
+
 def _parse_ssd(ssd_file: Path, root_dir: Path) -> SystemSpec:
     from lxml import etree
 
@@ -230,35 +305,7 @@ def _parse_ssd(ssd_file: Path, root_dir: Path) -> SystemSpec:
         if src.is_absolute() or ".." in src.parts:
             raise SystemDescriptionError(
                 f"component {name}: source {source!r} escapes the archive folder")
-        params: dict[str, float | str] = {}
-        for binding in e.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
-            if binding.get("source"):
-                raise SystemDescriptionError(
-                    f"component {name}: external parameter files are not supported "
-                    f"({binding.get('source')})")
-            for p in binding.findall(
-                    "ssd:ParameterValues/ssv:ParameterSet/ssv:Parameters/ssv:Parameter", NS):
-                value = next(iter(p), None)
-                if value is None:
-                    raise SystemDescriptionError(f"component {name}: parameter "
-                                                 f"{p.get('name')} has no value")
-                kind = etree.QName(value).localname
-                raw = value.get("value")
-                what = f"component {name}: parameter {p.get('name')}"
-                if kind == "String":
-                    params[p.get("name")] = raw
-                elif kind == "Real":
-                    params[p.get("name")] = _float(raw, what)
-                elif kind == "Integer":
-                    x = _float(raw, what)
-                    if x != int(x):
-                        raise SystemDescriptionError(f"{what}: Integer value {raw!r}")
-                    params[p.get("name")] = int(x)
-                elif kind == "Boolean":
-                    params[p.get("name")] = float(raw in ("true", "1"))
-                else:
-                    raise SystemDescriptionError(f"{what}: values of type {kind} are not "
-                                                 "supported")
+        sets = _parameter_sets(e, name, ssd_file.parent)
         connectors = []
         for c in e.findall("ssd:Connectors/ssd:Connector", NS):
             typ = next(iter(c), None)
@@ -266,7 +313,7 @@ def _parse_ssd(ssd_file: Path, root_dir: Path) -> SystemSpec:
                 c.get("name"), c.get("kind"),
                 None if typ is None else etree.QName(typ).localname,
                 None if typ is None else typ.get("unit")))
-        components[name] = ComponentSpec(name, root_dir / src, params, tuple(connectors))
+        components[name] = ComponentSpec(name, root_dir / src, {}, tuple(connectors), sets)
     conns = [ConnectionSpec(c.get("startElement"), c.get("startConnector"), c.get("endElement"),
                             c.get("endConnector"))
              for c in system.findall("ssd:Connections/ssd:Connection", NS)]
@@ -288,12 +335,15 @@ def _parse_ssd(ssd_file: Path, root_dir: Path) -> SystemSpec:
 
 
 def read_system(path: str | Path, workdir: str | Path | None = None,
-                variant: str | None = None) -> SystemSpec:
+                variant: str | None = None, parameter_set: str | None = None) -> SystemSpec:
     """Read an ``.ssp`` archive, an unpacked system folder or an ``.ssd`` file.
 
     An archive is unpacked into ``workdir`` (default: a new temporary folder, removed when the
     interpreter exits). ``variant`` names another ``.ssd`` of the archive or folder than
-    ``SystemStructure.ssd``.
+    ``SystemStructure.ssd``. The parameter values applied are those of the set named
+    ``parameter_set`` on every component that has one (as Ecos's ``--parameterSet`` does),
+    else each component's first set (as libcosim does); a name no component has is an error
+    that lists the names there are.
     """
     path = Path(path)
     if not path.exists():
@@ -304,7 +354,7 @@ def read_system(path: str | Path, workdir: str | Path | None = None,
     elif path.suffix == ".ssd":
         if variant:
             raise SystemDescriptionError(f"{path}: a variant applies to an .ssp or a folder")
-        return _parse_ssd(path, path.parent)
+        return _apply_set(_parse_ssd(path, path.parent), parameter_set)
     else:
         if workdir is None:
             root = Path(tempfile.mkdtemp(prefix="backhoe_ssp_"))
@@ -317,7 +367,22 @@ def read_system(path: str | Path, workdir: str | Path | None = None,
         known = sorted(p.stem for p in root.glob("*.ssd"))
         raise SystemDescriptionError(f"{path} has no {ssd_name} (it has: "
                                      f"{', '.join(known) or 'no .ssd file'})")
-    return _parse_ssd(ssd_file, root)
+    return _apply_set(_parse_ssd(ssd_file, root), parameter_set)
+
+
+def _apply_set(system: SystemSpec, parameter_set: str | None) -> SystemSpec:
+    comps = system.components
+    if parameter_set is None:
+        chosen = {n: next(iter(c.parameter_sets.values()), {}) for n, c in comps.items()}
+    else:
+        if not any(parameter_set in c.parameter_sets for c in comps.values()):
+            names = sorted({s for c in comps.values() for s in c.parameter_sets})
+            raise SystemDescriptionError(
+                f"no parameter set {parameter_set!r} in the system; it has "
+                f"{', '.join(map(repr, names)) or 'none'}")
+        chosen = {n: c.parameter_sets.get(parameter_set, {}) for n, c in comps.items()}
+    return replace(system, parameter_set=parameter_set, components={
+        n: replace(c, parameters=dict(chosen[n])) for n, c in comps.items()})
 
 
 def read_fmu(path: Path, component: str) -> FmuSpec:
@@ -387,17 +452,26 @@ def check_system(system: SystemSpec) -> dict[str, FmuSpec]:
     problems: list[str] = []
     for name, comp in system.components.items():
         variables = fmus[name].variables
-        for p, value in comp.parameters.items():
-            v = variables.get(p)
-            if v is None:
-                problems.append(f"component {name}: parameter {p} not in {fmus[name].path.name}")
-            elif v.causality != "parameter":
-                problems.append(f"component {name}: {p} is a {v.causality}, not a parameter")
-            elif (v.type == "String") != isinstance(value, str):
-                problems.append(f"component {name}: parameter {p} is {v.type}, "
-                                f"got {type(value).__name__} {value!r}")
-            elif (why := check_value(name, v, value)) is not None:
-                problems.append(f"component {why}")
+        values = [("", comp.parameters)] + [(f" (set {k!r})", v)
+                                             for k, v in comp.parameter_sets.items()]
+        seen: set[tuple] = set()
+        for where, params in values:
+            for p, value in params.items():
+                if (p, repr(value)) in seen:
+                    continue
+                seen.add((p, repr(value)))
+                v = variables.get(p)
+                if v is None:
+                    problems.append(f"component {name}: parameter {p}{where} not in "
+                                    f"{fmus[name].path.name}")
+                elif v.causality != "parameter":
+                    problems.append(f"component {name}: {p}{where} is a {v.causality}, not a "
+                                    "parameter")
+                elif (v.type == "String") != isinstance(value, str):
+                    problems.append(f"component {name}: parameter {p}{where} is {v.type}, "
+                                    f"got {type(value).__name__} {value!r}")
+                elif (why := check_value(name, v, value)) is not None:
+                    problems.append(f"component {why}{where}")
     for name, comp in system.components.items():
         variables = fmus[name].variables
         for c in comp.connectors:
@@ -488,22 +562,36 @@ def replace_fmu(system: SystemSpec, component: str, fmu_path: str | Path) -> Sys
 # ---------------------------------------------------------------------- writing
 @dataclass(frozen=True)
 class InstanceSpec:
-    """One instance to write: its name, FMU type (model identifier) and parameter values."""
+    """One instance to write: its name and FMU type (model identifier)."""
 
     name: str
     fmu_type: str
-    parameters: dict = field(default_factory=dict)
 
 
-def _q(prefix: str, tag: str) -> str:
-    return f"{{{NS[prefix]}}}{tag}"
+def _parameter(params: Element, pname: str, value) -> None:
+    p = SubElement(params, _q("ssv", "Parameter"), {"name": pname})
+    if isinstance(value, str):
+        SubElement(p, _q("ssv", "String"), {"value": value})
+    elif isinstance(value, int) and not isinstance(value, bool):
+        SubElement(p, _q("ssv", "Integer"), {"value": str(value)})
+    else:
+        SubElement(p, _q("ssv", "Real"), {"value": repr(float(value))})
 
 
 def write_ssd(name: str, instances: list[InstanceSpec], connections: list[ConnectionSpec],
-              fmu_paths: dict[str, Path], order: tuple[str, ...] = (),
-              stop_time: float | None = None, step_size: float | None = None) -> bytes:
-    """``SystemStructure.ssd`` text: instances (FMU ``resources/<type>.fmu``), their connectors
-    and parameter values, the connections, the units, and the annotations of this module."""
+              fmu_paths: dict[str, Path], parameter_sets: dict[str, dict[str, dict]] | None = None,
+              order: tuple[str, ...] = (), stop_time: float | None = None,
+              step_size: float | None = None) -> bytes:
+    """``SystemStructure.ssd`` text: instances (FMU ``resources/<type>.fmu``), their connectors,
+    the connections, the units, the annotations of this module and the parameter sets.
+
+    ``parameter_sets`` is ``{set name: {instance: {parameter: value}}}``: every instance gets one
+    ``ParameterBinding`` per set that has values for it, in the order of the mapping, each
+    holding an inline ``ssv:ParameterSet`` of that name. One name stands for the same run on
+    every instance, so a host that applies sets by name (Ecos: ``--parameterSet NAME``) applies
+    a whole run with it, and a host that applies each component's first binding (libcosim)
+    runs the first set.
+    """
     from fmpy import read_model_description
 
     for k, v in NS.items():
@@ -529,21 +617,18 @@ def write_ssd(name: str, instances: list[InstanceSpec], connections: list[Connec
                     units[v.unit] = next(u for u in md.unitDefinitions if u.name == v.unit)
             elif v.type in ("String", "Integer", "Boolean"):
                 SubElement(c, _q("ssc", v.type))
-        if inst.parameters:
+        sets = [(set_name, values[inst.name]) for set_name, values in (parameter_sets or {}).items()
+                if values.get(inst.name)]
+        if sets:
             binds = SubElement(comp, _q("ssd", "ParameterBindings"))
-            bind = SubElement(binds, _q("ssd", "ParameterBinding"))
-            values = SubElement(bind, _q("ssd", "ParameterValues"))
-            pset = SubElement(values, _q("ssv", "ParameterSet"),
-                              {"version": "1.0", "name": f"{inst.name}_parameters"})
-            params = SubElement(pset, _q("ssv", "Parameters"))
-            for pname, value in inst.parameters.items():
-                p = SubElement(params, _q("ssv", "Parameter"), {"name": pname})
-                if isinstance(value, str):
-                    SubElement(p, _q("ssv", "String"), {"value": value})
-                elif isinstance(value, int) and not isinstance(value, bool):
-                    SubElement(p, _q("ssv", "Integer"), {"value": str(value)})
-                else:
-                    SubElement(p, _q("ssv", "Real"), {"value": repr(float(value))})
+            for set_name, values in sets:
+                bind = SubElement(binds, _q("ssd", "ParameterBinding"))
+                pvalues = SubElement(bind, _q("ssd", "ParameterValues"))
+                pset = SubElement(pvalues, _q("ssv", "ParameterSet"),
+                                  {"version": "1.0", "name": set_name})
+                params = SubElement(pset, _q("ssv", "Parameters"))
+                for pname, value in values.items():
+                    _parameter(params, pname, value)
     cons = SubElement(system, _q("ssd", "Connections"))
     for c in connections:
         SubElement(cons, _q("ssd", "Connection"), {
@@ -580,8 +665,9 @@ def write_ssd(name: str, instances: list[InstanceSpec], connections: list[Connec
 
 def write_ssp(dest: Path, ssds: dict[str, bytes], fmu_paths: dict[str, Path],
               folder: Path | None = None) -> Path:
-    """Write the archive ``dest`` with the ``.ssd`` files ``ssds`` (``SystemStructure.ssd`` and
-    the variants) and the FMUs in ``resources/``; also as an unpacked ``folder`` if given."""
+    """Write the archive ``dest`` with the files ``ssds`` at its root (``SystemStructure.ssd``,
+    the variants and any other description of the system) and the FMUs in ``resources/``; also
+    as an unpacked ``folder`` if given."""
     if DEFAULT_SSD not in ssds:
         raise ValueError(f"an SSP needs {DEFAULT_SSD}")
     dest = Path(dest)

@@ -25,6 +25,7 @@ the trajectory before the controller by 0.049 mm on abrupt/VFF-PI-HP (0.0025 mm 
 from __future__ import annotations
 
 from components.errors import ParameterError
+from components.experiments import DEFAULT_LAW, DEFAULT_SCENARIO, get_scenario
 from components.parameters.names import CYLINDERS, LAW_NAMES, SCENARIO_NAMES
 from components.parameters.settings import (
     ARM_SETTINGS,
@@ -40,12 +41,13 @@ from components.parameters.settings import (
     load_params_from_settings,
     power_unit_from_settings,
 )
+from fmus import DRIVE_TYPES
 
-from .scenarios import get_scenario
 from .ssp import ConnectionSpec, InstanceSpec
 
 SYSTEM_NAME = "BackhoeSystem"
-DEFAULT_RUN = ("progressive", "vff-pi-hp")
+DEFAULT_RUN = (DEFAULT_SCENARIO, DEFAULT_LAW)
+"""The run of ``SystemStructure.ssd``, whose parameters are also the FMUs' start values."""
 COUPLING_ORDER = ("ctrl", "traj", *CYLINDERS, "hpu", "load", "arm")
 STEP_SIZE = 1e-3
 """Communication step of the system (s): the PLC's sample time."""
@@ -56,12 +58,19 @@ def variant_name(scenario: str, controller: str) -> str:
     return f"{scenario}_{controller}"
 
 
-INSTANCES = ("hpu", *CYLINDERS, "arm", "load", "traj", "ctrl")
-"""The instances of the system."""
+FMU_TYPES = {"arm": "BackhoeMechanics", "load": "Payload", "traj": "Trajectory",
+             "hpu": "HydraulicPowerUnit", **DRIVE_TYPES, "ctrl": "Controller"}
+"""The instances of the system and the FMU type (model identifier) of each."""
+INSTANCES = tuple(FMU_TYPES)
+"""The instances of the system, in the order of the system file: one in which a host that
+initialises in a single pass, and cuts the system's loops before the first instance of each
+(the FMU container does), leaves only inputs at their zero values that are zero in the
+equilibrium anyway or that the initialisation does not use (the commands, the drives' supply
+flows, the forces on the arm; all but the chain's weight on the tool, ``docs/fmus-in-other-
+tools.md``)."""
 GROUPS = {"drives": CYLINDERS}
 """Names that stand for several instances in settings (``drives.k_a_scale=0.77``)."""
-RUN_PARAMETERS = {**{d: ("drive",) for d in CYLINDERS}, "load": ("kind",), "traj": ("profile",),
-                  "ctrl": ("law", "scenario")}
+RUN_PARAMETERS = {"load": ("kind",), "traj": ("profile",), "ctrl": ("law", "scenario")}
 """Parameters that the run itself sets (scenario, controller): not settings."""
 SETTINGS: dict[str, dict[str, Setting]] = {
     "hpu": POWER_UNIT_SETTINGS, **{d: DRIVE_SETTINGS for d in CYLINDERS},
@@ -71,6 +80,17 @@ SETTINGS: dict[str, dict[str, Setting]] = {
 declare them under the same names; the reference builds its components from them). The arm's
 initial strokes ``x0_<cylinder>`` may be changed too (the posture)."""
 POSTURE = tuple(f"x0_{c}" for c in CYLINDERS)
+RECORDED = {
+    **{c: ["q_s"] for c in CYLINDERS},
+    "traj": ["x_ref", "v_ref", "a_ref"],
+    "arm": [f"x_{c}" for c in CYLINDERS] + [f"v_{c}" for c in CYLINDERS]
+    + ["tool_x", "tool_y"],
+    "dipper": ["p_a", "p_b", "f", "x_v", "q_s"],
+    "hpu": ["p_s", "swash"],
+    "ctrl": [f"u_{c}" for c in CYLINDERS],
+    "load": ["f_x", "f_y"],
+}
+"""The outputs a run records (``{instance: [names]}``): the columns of its results."""
 
 
 def expand_groups(overrides: dict | None) -> dict[str, dict]:
@@ -162,13 +182,8 @@ def run_parameters(scenario: str = DEFAULT_RUN[0], controller: str = DEFAULT_RUN
     """Parameter values per instance for one scenario x controller run, with ``overrides``
     (``{instance or group: {name: value}}``, :func:`expand_groups`) on top."""
     sc = get_scenario(scenario)
-    from components.trajectory import Trajectory
-
-    x0 = sc.initial_strokes(Trajectory(sc.profile).evaluate(0.0)[0])
-    params: dict[str, dict] = {"hpu": {}}
-    for d in CYLINDERS:
-        params[d] = {"drive": d}
-    params["arm"] = {f"x0_{c}": x for c, x in zip(CYLINDERS, x0, strict=True)}
+    params: dict[str, dict] = {inst: {} for inst in INSTANCES}
+    params["arm"] = {f"x0_{c}": x for c, x in zip(CYLINDERS, sc.posture, strict=True)}
     params["load"] = {"kind": sc.load}
     params["traj"] = {"profile": sc.profile}
     params["ctrl"] = {"law": controller, "scenario": sc.name}
@@ -177,18 +192,18 @@ def run_parameters(scenario: str = DEFAULT_RUN[0], controller: str = DEFAULT_RUN
     return params
 
 
-def instances(scenario: str = DEFAULT_RUN[0], controller: str = DEFAULT_RUN[1],
-              overrides: dict | None = None) -> list[InstanceSpec]:
-    """The nine instances of the system with the parameters of one run (and ``overrides``,
-    :func:`run_parameters`)."""
-    p = run_parameters(scenario, controller, overrides)
-    out = [InstanceSpec("hpu", "HydraulicPowerUnit", p["hpu"])]
-    out += [InstanceSpec(d, "ValveCylinder", p[d]) for d in CYLINDERS]
-    out += [InstanceSpec("arm", "BackhoeMechanics", p["arm"]),
-            InstanceSpec("load", "Payload", p["load"]),
-            InstanceSpec("traj", "Trajectory", p["traj"]),
-            InstanceSpec("ctrl", "Controller", p["ctrl"])]
-    return out
+def instances() -> list[InstanceSpec]:
+    """The nine instances of the system and their FMU types."""
+    return [InstanceSpec(name, fmu_type) for name, fmu_type in FMU_TYPES.items()]
+
+
+def parameter_sets(runs_: list[tuple[str, str]], overrides: dict | None = None
+                   ) -> dict[str, dict[str, dict]]:
+    """The SSP parameter sets of ``runs_``: ``{variant name: {instance: {name: value}}}``, each
+    set complete (every parameter its run sets, :func:`run_parameters`, with ``overrides``) and
+    named after its run on every instance, so that a host that applies sets by name applies a
+    whole run with one name."""
+    return {variant_name(s, c): run_parameters(s, c, overrides) for s, c in runs_}
 
 
 def connections() -> list[ConnectionSpec]:
@@ -219,6 +234,7 @@ def runs() -> list[tuple[str, str]]:
     return [(s, c) for s in SCENARIO_NAMES for c in LAW_NAMES]
 
 
-__all__ = ["COUPLING_ORDER", "DEFAULT_RUN", "GROUPS", "INSTANCES", "POSTURE", "SETTINGS",
-           "STEP_SIZE", "SYSTEM_NAME", "builder_args", "check_overrides", "connections",
-           "expand_groups", "instances", "run_parameters", "runs", "variant_name"]
+__all__ = ["COUPLING_ORDER", "DEFAULT_RUN", "FMU_TYPES", "GROUPS", "INSTANCES", "POSTURE",
+           "RECORDED", "SETTINGS", "STEP_SIZE", "SYSTEM_NAME", "builder_args", "check_overrides",
+           "connections", "expand_groups", "instances", "parameter_sets", "run_parameters",
+           "runs", "variant_name"]

@@ -254,7 +254,7 @@ class OpenLoopRig:
     a drive the supply pressure and its stroke and velocity, the power unit the sum of the
     drives' mean supply flows, the arm the drives' mean forces ``force_mean``. A stroke the arm
     pushes a little into an end stop is passed to the drive clamped to its stroke, as the
-    ValveCylinder FMU clamps its input.
+    drive FMUs clamp their input.
     """
 
     COMPONENTS = (*CYLINDERS, "hpu", "arm")

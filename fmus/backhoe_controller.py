@@ -1,7 +1,8 @@
 """Controller FMU: the rig's 1 kHz PLC (components.controllers).
 
 Parameter ``law``: ``p``, ``vff-pi-hp`` or ``3smc``; ``scenario`` selects the gains the thesis
-used (the PI gains +20 % in ``acceleration``, Chapter 8); the settings of
+used (the PI gains +20 % in ``acceleration``, Chapter 8); their start values are the default
+experiment's (VFF-PI-HP, progressive: :mod:`components.experiments`); the settings of
 :data:`components.parameters.settings.CONTROL_SETTINGS` (sampling, sensor resolution, gain
 factors, the readings of the 3SMC law) are parameters of the same names. The dipper tracks
 ``x_ref``; boom, extender and bucket are held at their strokes at initialisation.
@@ -25,6 +26,7 @@ from pythonfmu import Fmi2Causality as C
 from pythonfmu import Fmi2Variability as V
 
 from components.controllers import make_controller
+from components.experiments import DEFAULT, DEFAULT_LAW, equilibrium
 from components.parameters.hydraulics import drive_params
 from components.parameters.names import CYLINDERS, LAW_NAMES, SCENARIO_NAMES
 from components.parameters.settings import CONTROL_SETTINGS, control_from_settings
@@ -48,14 +50,15 @@ class Controller(BackhoeSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.law = "vff-pi-hp"
-        self.scenario = "progressive"
-        self.x_ref = 0.5
+        self.law = DEFAULT_LAW
+        self.scenario = DEFAULT.name
+        eq = equilibrium()  # start values of the inputs: the default experiment's equilibrium
+        self.x_ref = eq.strokes[1]
         self.v_ref = 0.0
-        self.x_boom = self.x_dipper = self.x_extender = self.x_bucket = 0.0
-        self.p_a = 0.0
-        self.p_b = 0.0
-        self.p_s = 200e5
+        self.x_boom, self.x_dipper, self.x_extender, self.x_bucket = eq.strokes
+        self.p_a = eq.p_a[1]
+        self.p_b = eq.p_b[1]
+        self.p_s = eq.p_s
         self.u_boom = self.u_dipper = self.u_extender = self.u_bucket = 0.0
         self.model = None
         self._next = 0

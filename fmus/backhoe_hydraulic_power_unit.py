@@ -12,6 +12,7 @@ from pythonfmu import Fmi2Causality as C
 from pythonfmu import Fmi2Variability as V
 
 from components.errors import ParameterError
+from components.experiments import equilibrium
 from components.parameters.hydraulics import PowerUnitParams
 from components.parameters.settings import POWER_UNIT_SETTINGS, power_unit_from_settings
 from components.power_unit import PowerUnit
@@ -33,7 +34,8 @@ class HydraulicPowerUnit(BackhoeSlave):
         super().__init__(**kwargs)
         d = PowerUnitParams()
         self.h_max = 0.25e-3
-        self.q_boom = self.q_dipper = self.q_extender = self.q_bucket = 0.0
+        # start values: the flows the drives draw in the default experiment's equilibrium
+        self.q_boom, self.q_dipper, self.q_extender, self.q_bucket = equilibrium().q_s
         self.p_s = d.p_cmd
         self.q_pump = 0.0
         self.swash = 0.0

@@ -1,6 +1,8 @@
 """BackhoeMechanics FMU: the 4-DOF CASE 580 arm in cylinder space (components.mechanics).
 
-Parameters: the initial strokes ``x0_*``, the sub-step and the settings of
+Parameters: the initial strokes ``x0_*`` (start values, like those of the inputs: the
+default experiment's equilibrium, :func:`components.experiments.equilibrium`), the sub-step and
+the settings of
 :data:`components.parameters.settings.ARM_SETTINGS` (friction ``b_/fc_/fs_/c1_<cylinder>`` of
 eq. 7.39 and link masses ``mass_<cylinder>``, Tables C.4-C.7).
 
@@ -28,6 +30,7 @@ from __future__ import annotations
 
 from pythonfmu import Fmi2Causality as C
 
+from components.experiments import equilibrium
 from components.mechanics import Arm
 from components.parameters.mechanics import ArmParams, IntegrationParams
 from components.parameters.settings import ARM_SETTINGS, arm_from_settings
@@ -55,11 +58,12 @@ class BackhoeMechanics(BackhoeSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.x0_boom, self.x0_dipper, self.x0_extender, self.x0_bucket = Arm.DEFAULT_X0
+        eq = equilibrium()  # start values: the default experiment's equilibrium
+        self.x0_boom, self.x0_dipper, self.x0_extender, self.x0_bucket = eq.strokes
         self.max_substep = IntegrationParams().max_substep
-        self.f_boom = self.f_dipper = self.f_extender = self.f_bucket = 0.0
-        self.f_tool_x = self.f_tool_y = 0.0
-        self.x_boom, self.x_dipper, self.x_extender, self.x_bucket = Arm.DEFAULT_X0
+        self.f_boom, self.f_dipper, self.f_extender, self.f_bucket = eq.holding_forces
+        self.f_tool_x, self.f_tool_y = eq.tool_force
+        self.x_boom, self.x_dipper, self.x_extender, self.x_bucket = eq.strokes
         self.v_boom = self.v_dipper = self.v_extender = self.v_bucket = 0.0
         self.theta1 = self.theta2 = self.d3 = self.theta4 = 0.0
         self.tool_x = self.tool_y = self.tool_vx = self.tool_vy = 0.0

@@ -1,10 +1,11 @@
 """Payload FMU: the external load on the tool point (components.loads).
 
 Parameter ``kind``: ``none``, ``chain`` (progressive load, section 5.1.2) or ``pallet`` (abrupt
-disturbance, section 5.1.3); ``chain_density`` and ``pallet_mass`` set their masses. The
-force depends directly on the tool position (chain) and on the tool position and velocity
-(pallet leash), so it is computed whenever it is read; the pallet's
-own dynamics advance in ``doStep`` with the tool moving at its input velocity over the step.
+disturbance, section 5.1.3); its start value is the load of the default experiment
+(:data:`components.experiments.DEFAULT`: the chain); ``chain_density`` and ``pallet_mass`` set
+their masses. The force depends directly on the tool position (chain) and on the tool position
+and velocity (pallet leash), so it is computed whenever it is read; the pallet's own dynamics
+advance in ``doStep`` with the tool moving at its input velocity over the step.
 ``f_mean_*`` is the mean force over the last step (the impulse the mechanism receives over the
 step, divided by the step): the quantity a master should hold on the mechanics' input.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 from pythonfmu import Fmi2Causality as C
 
+from components.experiments import DEFAULT, equilibrium
 from components.loads import LOAD_KINDS, make_load
 from components.parameters.settings import LOAD_SETTINGS, load_params_from_settings
 
@@ -31,8 +33,10 @@ class Payload(BackhoeSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.kind = "none"
-        self.tool_x = self.tool_y = self.tool_vx = self.tool_vy = 0.0
+        self.kind = DEFAULT.load
+        # start values: the tool point at rest in the default experiment's posture
+        self.tool_x, self.tool_y = equilibrium().tool
+        self.tool_vx = self.tool_vy = 0.0
         self.f_x = 0.0
         self.f_y = 0.0
         self.f_mean_x = 0.0

@@ -1,15 +1,16 @@
 """Trajectory FMU: the dipper reference of Chapter 5 (components.trajectory).
 
 Parameter ``profile``: ``acceleration`` (Figure 5.2, 12 s), ``progressive`` or ``abrupt``
-(Figure 5.3, 20 s). No inputs; after ``doStep(t, H)`` the outputs are the reference at
-``t + H`` (after initialisation: at the start time), so a controller sampling at ``t`` reads
-the value for ``t``.
+(Figure 5.3, 20 s); its start value is the default experiment's (progressive). No inputs;
+after ``doStep(t, H)`` the outputs are the reference at ``t + H`` (after initialisation: at the
+start time), so a controller sampling at ``t`` reads the value for ``t``.
 """
 
 from __future__ import annotations
 
 from pythonfmu import Fmi2Causality as C
 
+from components.experiments import DEFAULT
 from components.parameters.control import PROFILE_DESIGNS
 from components.trajectory import Trajectory as Profile
 
@@ -25,8 +26,8 @@ class Trajectory(BackhoeSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.profile = "progressive"
-        self.x_ref = 0.5
+        self.profile = DEFAULT.profile
+        self.x_ref = DEFAULT.posture[1]
         self.v_ref = 0.0
         self.a_ref = 0.0
         self.j_ref = 0.0

@@ -1,7 +1,9 @@
-"""ValveCylinder FMU: one proportional valve + asymmetric cylinder drive (components.drive).
+"""Drive FMUs: one proportional valve + asymmetric cylinder drive each (components.drive).
 
-One FMU type for the four drives: the parameter ``drive`` (boom, dipper, extender, bucket)
-selects the thesis parameter set (Tables 3.1-3.4, A.1, Appendix B); the settings of
+One wrapper, four FMU types (:data:`fmus.DRIVE_TYPES`): ``BoomDrive``, ``DipperDrive``,
+``ExtenderDrive`` and ``BucketDrive`` are :class:`ValveCylinder` with the thesis parameter set
+of their drive fixed (Tables 3.1-3.4, A.1, Appendix B), so the drive is part of the FMU and no
+host can run one drive's valve and cylinder in another's place. The settings of
 :data:`components.parameters.settings.DRIVE_SETTINGS` (command delay, flow-gain, air-content
 and leakage factors, oil bulk modulus) are parameters of the same names.
 
@@ -9,38 +11,38 @@ Step: ``doStep(t, H)`` advances the drive with the inputs held, in ``ceil(H / h_
 internal sub-steps (default ``h_max`` = 0.25 ms: four per 1 ms step); any ``H > 0`` works.
 Initialisation: the chamber pressures start at the null pressures that hold the input
 ``f_hold`` (the static cylinder force the mechanics needs at its initial posture) at the
-initial supply pressure, with the spool settled at the initial command.
+initial supply pressure, with the spool settled at the initial command. The start values of
+the inputs are the default experiment's equilibrium (:func:`components.experiments.equilibrium`).
 
 Input ranges: ``u`` in [-100, 100] % (up to 200 % is clamped: a command past saturation),
-``p_s`` in [0, ceiling] (down to -1 bar clamped), ``x`` in [0, stroke of the selected drive]
-(up to :data:`STROKE_TOLERANCE` outside clamped); further out, the step fails.
+``p_s`` in [0, ceiling] (down to -1 bar clamped), ``x`` in [0, stroke of the drive] (up to
+:data:`STROKE_TOLERANCE` outside clamped); further out, the step fails.
 """
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from pythonfmu import Fmi2Causality as C
 
 from components.drive import ValveCylinder as Drive
+from components.experiments import equilibrium
 from components.parameters.hydraulics import drive_params
 from components.parameters.names import CYLINDERS
 from components.parameters.settings import DRIVE_SETTINGS, drive_from_settings
 
-from .backhoe_fmu_base import BackhoeSlave, choice
+from .backhoe_fmu_base import BackhoeSlave
 
-_PARAMS = {d: drive_params(d) for d in CYLINDERS}
-#: declared range of the stroke input: 0 to the longest stroke of the four drives (the run-time
-#: check uses the selected drive's own stroke)
-_MAX_STROKE = max(p.cylinder.stroke for p in _PARAMS.values())
-_P_MIN = min(p.p_floor for p in _PARAMS.values())
-_P_MAX = max(p.p_ceiling for p in _PARAMS.values())
 #: strokes up to this far past an end stop are clamped (the compliant end stops of the arm
 #: model let a stroke pass them by a few millimetres under the largest forces)
 STROKE_TOLERANCE = 0.01
 
 
 class ValveCylinder(BackhoeSlave):
-    description = ("Proportional valve (4WRKE/4WRTE/4WREE) and asymmetric cylinder of the "
-                   "CASE 580 backhoe; parameter 'drive' selects boom, dipper, extender, bucket")
+    """The common wrapper of the drive FMUs; a subclass fixes :attr:`drive`."""
+
+    #: the thesis drive of this FMU type: boom, dipper, extender or bucket
+    drive: ClassVar[str] = ""
 
     output_dependencies = {"f": (), "f_mean": (), "p_a": (), "p_b": (), "q_s": (), "x_v": ()}
     initial_dependencies = {
@@ -50,15 +52,26 @@ class ValveCylinder(BackhoeSlave):
     }
     rollback_on_bad_output = False  # the drive takes a step only when its new state is finite
 
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        p = drive_params(cls.drive)
+        cyl = p.cylinder
+        cls.description = (
+            f"{cls.drive.capitalize()} drive of the CASE 580 backhoe: {p.valve.name} "
+            f"proportional valve and asymmetric cylinder {cyl.piston_diameter * 1e3:.0f}/"
+            f"{cyl.rod_diameter * 1e3:.0f} mm, stroke {cyl.stroke:g} m (thesis Tables 3.1-3.4, "
+            "A.1, Appendix B)")
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.drive = "dipper"
+        params = drive_params(self.drive)
+        eq, i = equilibrium(), CYLINDERS.index(self.drive)
         self.h_max = 0.25e-3
         self.u = 0.0
-        self.p_s = 200e5
-        self.x = 0.3
+        self.p_s = eq.p_s
+        self.x = eq.strokes[i]
         self.v = 0.0
-        self.f_hold = 0.0
+        self.f_hold = eq.holding_forces[i]
         self.f = 0.0
         self.f_mean = 0.0
         self.p_a = 0.0
@@ -66,17 +79,15 @@ class ValveCylinder(BackhoeSlave):
         self.q_s = 0.0
         self.x_v = 0.0
         self.model: Drive | None = None
-        self.add_string_parameter("drive", "thesis drive: boom, dipper, extender or bucket")
         self.add_settings(DRIVE_SETTINGS)
         self.add_real("h_max", C.parameter, "s", "longest internal sub-step",
                       limits=(1e-7, 1.0))
         self.add_real("u", C.input, "%", "valve command, +100 % = full P->A, B->T (extend)",
                       limits=(-100.0, 100.0), clamp=100.0)
         self.add_real("p_s", C.input, "Pa", "supply pressure at the valve P port",
-                      limits=(0.0, _P_MAX), clamp=1e5, nominal=200e5)
-        self.add_real("x", C.input, "m", "piston stroke from fully retracted (0 to the stroke "
-                      "of the selected drive)", limits=(0.0, _MAX_STROKE),
-                      clamp=STROKE_TOLERANCE)
+                      limits=(0.0, params.p_ceiling), clamp=1e5, nominal=200e5)
+        self.add_real("x", C.input, "m", "piston stroke from fully retracted",
+                      limits=(0.0, params.cylinder.stroke), clamp=STROKE_TOLERANCE)
         self.add_real("v", C.input, "m/s", "piston velocity, positive extending")
         self.add_real("f_hold", C.input, "N",
                       "force to hold at initialisation (static load of the mechanics)",
@@ -87,17 +98,15 @@ class ValveCylinder(BackhoeSlave):
                       "mean cylinder force over the last step (impulse / step size)",
                       nominal=1e5)
         self.add_real("p_a", C.output, "Pa", "piston-side chamber pressure",
-                      limits=(_P_MIN, _P_MAX), nominal=100e5)
+                      limits=(params.p_floor, params.p_ceiling), nominal=100e5)
         self.add_real("p_b", C.output, "Pa", "rod-side chamber pressure",
-                      limits=(_P_MIN, _P_MAX), nominal=100e5)
+                      limits=(params.p_floor, params.p_ceiling), nominal=100e5)
         self.add_real("q_s", C.output, "m3/s", "mean flow drawn from supply over the step",
                       nominal=1e-3)
         self.add_real("x_v", C.output, "%", "spool position", limits=(-100.0, 100.0))
 
     def initialize(self) -> None:
-        choice("drive", self.drive, CYLINDERS)
         params = drive_from_settings(self.drive, **self.settings(DRIVE_SETTINGS))
-        self.set_input_range("x", 0.0, params.cylinder.stroke)
         self.check_inputs(self.time)
         self.model = Drive(params, h_max=self.h_max)
         self.model.initialize(p_s=self.p_s, x=self.x, force=self.f_hold, u=self.u, t=self.time)
@@ -117,3 +126,19 @@ class ValveCylinder(BackhoeSlave):
 
     def set_model_state(self, state) -> None:
         self.model.set_state(state)
+
+
+class BoomDrive(ValveCylinder):
+    drive = "boom"
+
+
+class DipperDrive(ValveCylinder):
+    drive = "dipper"
+
+
+class ExtenderDrive(ValveCylinder):
+    drive = "extender"
+
+
+class BucketDrive(ValveCylinder):
+    drive = "bucket"

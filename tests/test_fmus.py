@@ -27,7 +27,7 @@ from components.power_unit import PowerUnit
 from components.trajectory import Trajectory as Profile
 from cosim.build import build_all
 from cosim.system import connections, instances
-from fmus import FMU_TYPES
+from fmus import DRIVE_TYPES, FMU_TYPES
 from fmus.packaging import PackagingError, PythonRuntime, package_fmu
 
 pytestmark = pytest.mark.fmu
@@ -67,7 +67,10 @@ def test_model_description_is_complete_and_valid(built, fmu_type):
 # ---------------------------------------------------------------- life cycle
 INIT = {
     "HydraulicPowerUnit": {},
-    "ValveCylinder": {"drive": "dipper", "x": 0.3, "f_hold": -2e4},
+    "BoomDrive": {"x": 0.1, "f_hold": -5e4},
+    "DipperDrive": {"x": 0.3, "f_hold": -2e4},
+    "ExtenderDrive": {},
+    "BucketDrive": {},
     "BackhoeMechanics": {"x0_boom": 0.1, "x0_extender": 0.02},
     "Payload": {"kind": "pallet", "tool_y": -0.8},
     "Trajectory": {"profile": "acceleration"},
@@ -89,8 +92,8 @@ def test_loads_initialises_steps_1000_times_and_terminates(built, fmu_type):
 
 
 def test_instances_are_independent_and_match_the_component(built):
-    a = fmu(built, "ValveCylinder", "boom", drive="boom", x=0.1, f_hold=-5e4)
-    b = fmu(built, "ValveCylinder", "dipper", drive="dipper", x=0.3, f_hold=-2e4)
+    a = fmu(built, "BoomDrive", "boom", x=0.1, f_hold=-5e4)
+    b = fmu(built, "DipperDrive", "dipper", x=0.3, f_hold=-2e4)
     ca, cb = Drive(drive_params("boom")), Drive(drive_params("dipper"))
     ca.initialize(p_s=200e5, x=0.1, force=-5e4)
     cb.initialize(p_s=200e5, x=0.3, force=-2e4)
@@ -126,9 +129,9 @@ def test_power_unit_matches_component(built):
 
 def test_mechanics_matches_component(built):
     x0 = (0.1, 0.5, 0.02, 0.3)
-    f = fmu(built, "BackhoeMechanics", "arm", **{f"x0_{n}": x for n, x in
-                                                 zip(("boom", "dipper", "extender", "bucket"),
-                                                     x0, strict=True)})
+    f = fmu(built, "BackhoeMechanics", "arm", f_tool_x=0.0, f_tool_y=0.0,
+            **{f"x0_{n}": x for n, x in zip(("boom", "dipper", "extender", "bucket"), x0,
+                                            strict=True)})
     arm = Arm(x0=x0)
     g = gravity_cylinder_forces(x0)
     assert f.get("f_hold_boom", "f_hold_dipper") == pytest.approx(list(g[:2]), rel=1e-12)
@@ -174,7 +177,7 @@ def test_payload_trajectory_controller_match_components(built):
 
 
 def test_state_rollback_through_fmi(built):
-    f = fmu(built, "ValveCylinder", "dipper", drive="dipper", x=0.3, f_hold=-2e4)
+    f = fmu(built, "DipperDrive", "dipper", x=0.3, f_hold=-2e4)
     f.set(u=25.0)
     for k in range(50):
         f.step(k * H, H)
@@ -195,7 +198,7 @@ def test_state_rollback_through_fmi(built):
 
 def test_any_step_size(built):
     for h, n in ((1e-3, 200), (0.2e-3, 1000), (5e-3, 40)):
-        f = fmu(built, "ValveCylinder", "dipper", drive="dipper", x=0.3, f_hold=-2e4)
+        f = fmu(built, "DipperDrive", "dipper", x=0.3, f_hold=-2e4)
         f.set(u=20.0)
         for k in range(n):
             f.step(k * h, h)
@@ -215,7 +218,7 @@ def test_any_step_size(built):
     ({}, -1e-3, "step size must be > 0"),
 ])
 def test_bad_input_fails_the_step_with_a_named_message(built, inputs, step, expect):
-    f = fmu(built, "ValveCylinder", "dipper", drive="dipper", x=0.3, f_hold=-2e4)
+    f = fmu(built, "DipperDrive", "dipper", x=0.3, f_hold=-2e4)
     f.step(0.0, H)
     before = f.get("p_a", "p_b", "f")
     f.set(**inputs)
@@ -236,7 +239,7 @@ def test_bad_input_fails_the_step_with_a_named_message(built, inputs, step, expe
     ("p_s", -2e3, 0.0),
 ])
 def test_inputs_slightly_out_of_range_are_clamped_with_a_warning(built, name, value, clamped):
-    f = fmu(built, "ValveCylinder", "dipper", drive="dipper", x=0.3, f_hold=-2e4)
+    f = fmu(built, "DipperDrive", "dipper", x=0.3, f_hold=-2e4)
     f.set(**{name: value})
     f.step(0.0, H)                       # not a failed step
     warnings = [m for s, m in f.messages if s == 1 and f"input {name}" in m]
@@ -259,7 +262,7 @@ def test_arm_rejects_non_finite_force(built):
 
 
 @pytest.mark.parametrize("fmu_type, params, expect", [
-    ("ValveCylinder", {"drive": "stick"}, "drive"),
+    ("DipperDrive", {"k_a_scale": -1.0}, "k_a_scale"),
     ("Controller", {"law": "pid"}, "law"),
     ("Payload", {"kind": "anvil"}, "kind"),
     ("Trajectory", {"profile": "zigzag"}, "profile"),
@@ -326,16 +329,16 @@ def test_a_wrapper_importing_scipy_is_refused(tmp_path):
 
 
 def test_the_fmu_states_what_it_needs(built):
-    z = zipfile.ZipFile(built["ValveCylinder"])
+    z = zipfile.ZipFile(built["DipperDrive"])
     names = z.namelist()
     text = z.read("resources/requirements.txt").decode()
     assert text.split() == ["numpy>=1.23"]  # the lowest the code needs; no scipy at run time
     cfg = dict(line.split("=", 1) for line in z.read("resources/fmi2-python.cfg").decode()
                .splitlines() if "=" in line and not line.startswith("#"))
-    assert cfg["package"].startswith("backhoe_fmu_") and cfg["class"] == "ValveCylinder"
+    assert cfg["package"].startswith("backhoe_fmu_") and cfg["class"] == "DipperDrive"
     assert f"resources/{cfg['package']}/components/drive.py" in names
     assert f"resources/{cfg['package']}/pythonfmu/fmi2slave.py" in names
-    assert "binaries/linux64/ValveCylinder.so" in names and "documentation/index.html" in names
+    assert "binaries/linux64/DipperDrive.so" in names and "documentation/index.html" in names
     assert not any("win64" in n or n.endswith(".dll") for n in names)
     md = z.read("modelDescription.xml").decode()
     assert "PythonRuntime" in md and "numpy&gt;=1.23" in md and 'requiresPython="&gt;=3.10"' in md
@@ -351,7 +354,7 @@ def _inputs(built, fmu_type):
 
 HYGIENE = [(t, name) for t in FMU_TYPES for name in
            {"HydraulicPowerUnit": ["q_boom", "q_dipper", "q_extender", "q_bucket"],
-            "ValveCylinder": ["u", "p_s", "x", "v", "f_hold"],
+            **{d: ["u", "p_s", "x", "v", "f_hold"] for d in DRIVE_TYPES.values()},
             "BackhoeMechanics": ["f_boom", "f_dipper", "f_extender", "f_bucket", "f_tool_x",
                                  "f_tool_y"],
             "Payload": ["tool_x", "tool_y", "tool_vx", "tool_vy"],
@@ -414,3 +417,97 @@ def test_every_fmu_accepts_long_steps(built, fmu_type):
     values = f.get(*outs)
     assert all(math.isfinite(v) for v in (values if isinstance(values, list) else [values]))
     f.close()
+
+
+# ---------------------------------------------------------------- the default system built in
+def _variables(built, fmu_type):
+    return {v.name: v for v in read_model_description(str(built[fmu_type])).modelVariables}
+
+
+def test_each_drive_is_an_fmu_of_its_own(built):
+    """No host can run one drive's valve and cylinder in another's place: the drive is the FMU
+    type, not a parameter."""
+    for cylinder, fmu_type in DRIVE_TYPES.items():
+        md = read_model_description(str(built[fmu_type]))
+        v = {x.name: x for x in md.modelVariables}
+        p = drive_params(cylinder)
+        assert "drive" not in v
+        assert float(v["x"].max) == p.cylinder.stroke and float(v["p_a"].max) == p.p_ceiling
+        assert md.description.startswith(f"{cylinder.capitalize()} drive")
+        assert p.valve.name in md.description
+
+
+def test_the_start_values_are_the_default_system(built, tmp_path):
+    """A host that applies no parameter and propagates no initial value runs the default
+    system from its equilibrium: every parameter of the default run is its FMU's start value,
+    and every input starts at the value our master's initialisation propagates to it."""
+    from cosim.master import Execution
+    from cosim.ssp import check_system, read_system
+    from cosim.system import DEFAULT_RUN, run_parameters
+    from cosim.system import FMU_TYPES as TYPES
+
+    for inst, values in run_parameters(*DEFAULT_RUN).items():
+        v = _variables(built, TYPES[inst])
+        for name, value in values.items():
+            start = v[name].start
+            assert (start == value if isinstance(value, str) else float(start) == value), \
+                (inst, name, start, value)
+    system = read_system(built["ssp"], tmp_path / "ssp")
+    ex = Execution(system, check_system(system), coupling="jacobi", workdir=tmp_path / "fmus")
+    ex.setup()
+    try:
+        ex.initialize()
+        for c in connections():
+            start = float(_variables(built, TYPES[c.end_element])[c.end_connector].start)
+            propagated = ex.output(c.start_element, c.start_connector)
+            assert start == pytest.approx(propagated, rel=1e-12, abs=1e-12), str(c)
+    finally:
+        ex.terminate()
+
+
+@pytest.mark.parametrize("coupling", ["jacobi", "gauss-seidel"])
+def test_a_host_that_applies_no_parameters_runs_the_default_system(built, tmp_path, coupling):
+    """The system with every parameter binding dropped (as the FMU container and Ecos without
+    --parameterSet do) runs exactly the default run, with no warning and a clean terminate."""
+    from dataclasses import replace
+
+    from cosim.master import Execution
+    from cosim.ssp import check_system, read_system
+    from cosim.system import DEFAULT_RUN, run_parameters
+
+    system = read_system(built["ssp"], tmp_path / "ssp")
+    bare = replace(system, components={n: replace(c, parameters={}, parameter_sets={})
+                                       for n, c in system.components.items()})
+    runs = {}
+    for label, sys_, params in (("bare", bare, None),
+                                ("default", system, run_parameters(*DEFAULT_RUN))):
+        ex = Execution(sys_, check_system(sys_), coupling=coupling, parameters=params,
+                       outputs={"arm": ["x_dipper"]}, workdir=tmp_path / label)
+        ex.setup()
+        x = []
+        try:
+            ex.initialize()
+            for _ in range(1500):
+                ex.do_step()
+                x.append(ex.output("arm", "x_dipper"))
+        finally:
+            ex.terminate()
+        statuses = {(n, s) for n in ex.slaves for s, _ in ex.log(n)}
+        assert not [m for n in ex.slaves for s, m in ex.log(n) if s != "ok"], statuses
+        assert all(s.fmu.worst_status == 0 for s in ex.slaves.values())
+        runs[label] = x
+    assert runs["bare"] == runs["default"]
+
+
+def test_terminate_returns_ok_after_clamped_inputs_and_reports_them(built):
+    """Each clamp returned its warning when it happened; fmi2Terminate returns fmi2OK (the FMU
+    container counts anything else as a failure to terminate) and logs the summary."""
+    f = fmu(built, "ExtenderDrive", "extender")
+    f.set(x=-1e-6)                       # a little past the end stop: clamped, a warning
+    f.step(0.0, H)
+    f.set(x=-2e-6)
+    f.step(H, H)
+    assert f.fmu.terminate() == 0
+    summary = [m for s, m in f.messages if "in 2 step(s)" in m]
+    assert len(summary) == 1 and "input x was clamped" in summary[0], f.messages
+    f.close(terminate=False)

@@ -33,7 +33,10 @@ pytestmark = pytest.mark.fmu
 #: parameters and inputs set in Initialization Mode for a 100-step run of each FMU type
 RUN = {
     "HydraulicPowerUnit": {"q_dipper": 1.2e-3, "p_cmd": 180e5},
-    "ValveCylinder": {"drive": "boom", "u": 20.0, "x": 0.1, "f_hold": -5e4},
+    "BoomDrive": {"u": 20.0, "x": 0.1, "f_hold": -5e4},
+    "DipperDrive": {"u": -10.0, "x": 0.3, "f_hold": -2e4},
+    "ExtenderDrive": {"u": 5.0},
+    "BucketDrive": {},
     "BackhoeMechanics": {"x0_boom": 0.1, "x0_extender": 0.02, "f_dipper": -2e4},
     "Payload": {"kind": "pallet", "tool_y": -0.8, "tool_vy": 0.3},
     "Trajectory": {"profile": "acceleration"},
@@ -127,10 +130,10 @@ def _copy_with_config(src: Path, dst: Path, **changes) -> Path:
 
 def test_missing_python_is_a_logged_error_and_a_null_instance(built, unpacked, c_host,
                                                                tmp_path):
-    folder = _copy_with_config(unpacked["ValveCylinder"], tmp_path / "nopython",
+    folder = _copy_with_config(unpacked["BoomDrive"], tmp_path / "nopython",
                                libpython="/nonexistent/libpython3.99.so", python_version="3.99",
                                executable="/nonexistent/python3.99")
-    args, _ = host_args(built, "ValveCylinder", folder, "triple")
+    args, _ = host_args(built, "BoomDrive", folder, "triple")
     p = run_host(c_host, args)
     assert p.returncode == 3, p.stderr       # fmi2Instantiate returned NULL; no crash
     assert "no libpython could be loaded" in p.stderr and "BACKHOE_FMU_LIBPYTHON" in p.stderr
@@ -147,7 +150,7 @@ def test_missing_python_is_a_logged_error_and_a_null_instance(built, unpacked, c
 def test_python_without_numpy_is_named_with_the_fix(built, unpacked, c_host, tmp_path):
     venv = tmp_path / "bare venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
-    args, _ = host_args(built, "ValveCylinder", unpacked["ValveCylinder"], "triple")
+    args, _ = host_args(built, "BoomDrive", unpacked["BoomDrive"], "triple")
     p = run_host(c_host, args, {**CLEAN_ENV, "BACKHOE_FMU_PYTHON": str(venv / "bin" / "python")})
     assert p.returncode == 3, p.stderr
     assert "No module named 'numpy'" in p.stderr
@@ -222,19 +225,19 @@ def test_initialization_follows_every_value_set(built):
     assert x_boom == 0.1 and f_hold < -1e4       # the dipper carries its weight
     arm.set(f_tool_y=-2452.5)                    # a 250 kg load on the tool
     assert arm.get("f_hold_dipper") < f_hold     # feeds through at once
-    drive = Fmu(built["ValveCylinder"], "dipper")
+    drive = Fmu(built["DipperDrive"], "dipper")
     drive.fmu.setupExperiment(startTime=0.0)
     drive.fmu.enterInitializationMode()
-    drive.set(drive="dipper", x=0.5)
+    drive.set(x=0.5)
     p_a0 = drive.get("p_a")
     drive.set(f_hold=arm.get("f_hold_dipper"))
     p_a, p_b, force = drive.get("p_a", "p_b", "f")
     assert p_a != p_a0 and force == pytest.approx(arm.get("f_hold_dipper"), rel=1e-9)
     assert 0.0 < p_a < 200e5 and p_a + p_b == pytest.approx(200e5)
-    drive.set(drive="nonsense")                  # not computable: a warning, old values
+    drive.set(k_a_scale=-1.0)                    # not computable: a warning, old values
     assert drive.get("p_a") == p_a
     assert any(s == 1 and "not yet computable" in m for s, m in drive.messages)
-    drive.set(drive="dipper")
+    drive.set(k_a_scale=1.0)
     for f in (arm, drive):
         f.fmu.exitInitializationMode()
         f.close()

@@ -4,16 +4,15 @@ libcosim loads the FMUs with its own FMI importer (FMI Library), reads ``Backhoe
 files with its own SSP parser, initialises with its own scheme (every instance in
 Initialization Mode at once, outputs read and transferred N times) and steps with its
 fixed-step algorithm: all instances step, then all connections are transferred (Jacobi).
-Whole thesis runs must track like our master's run of the same system with Jacobi coupling.
+Here: single FMUs and pairs against the component models, and every variant parsed; whole
+thesis runs against our master and the other hosts are in ``tests/test_hosts.py``.
 """
 
 import math
 
-import numpy as np
 import pytest
 
 libcosim = pytest.importorskip("libcosimpy")
-from libcosimpy.CosimEnums import CosimVariableType  # noqa: E402
 from libcosimpy.CosimExecution import CosimExecution  # noqa: E402
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # noqa: E402
 from libcosimpy.CosimObserver import CosimObserver  # noqa: E402
@@ -23,7 +22,6 @@ from components.drive import ValveCylinder  # noqa: E402
 from components.parameters.hydraulics import drive_params  # noqa: E402
 from components.power_unit import PowerUnit  # noqa: E402
 from components.trajectory import Trajectory  # noqa: E402
-from cosim.engine import run_cosim  # noqa: E402
 from cosim.system import variant_name  # noqa: E402
 
 pytestmark = pytest.mark.fmu
@@ -54,11 +52,10 @@ def test_power_unit_and_dipper_drive_coupled_in_libcosim(built):
     ex = CosimExecution.from_step_size(step_size=NS)
     hpu = ex.add_local_slave(CosimLocalSlave(fmu_path=str(built["HydraulicPowerUnit"]),
                                              instance_name="hpu"))
-    dip = ex.add_local_slave(CosimLocalSlave(fmu_path=str(built["ValveCylinder"]),
+    dip = ex.add_local_slave(CosimLocalSlave(fmu_path=str(built["DipperDrive"]),
                                              instance_name="dipper"))
-    vh, vd = vrefs(built["HydraulicPowerUnit"]), vrefs(built["ValveCylinder"])
+    vh, vd = vrefs(built["HydraulicPowerUnit"]), vrefs(built["DipperDrive"])
     u, x, f_hold = 5.0, 0.3, -2e4
-    ex.string_initial_value(dip, vd["drive"], "dipper")
     ex.real_initial_value(dip, vd["u"], u)
     ex.real_initial_value(dip, vd["x"], x)
     ex.real_initial_value(dip, vd["f_hold"], f_hold)
@@ -85,50 +82,6 @@ def test_power_unit_and_dipper_drive_coupled_in_libcosim(built):
     assert got_ps == pytest.approx(unit.p_s, rel=1e-9)
     assert (got_pa, got_pb) == pytest.approx((drive.p_a, drive.p_b), rel=1e-9)
     assert got_pa > drive_params("dipper").p_floor and math.isfinite(got_pb)
-
-
-def libcosim_run(folder, variant: str, duration: float):
-    """Run one SSD variant of the unpacked system in libcosim; the dipper stroke and the
-    reference at every step."""
-    ex = CosimExecution.from_ssp_file(ssp_path=str(folder / f"{variant}.ssd"), step_size=NS)
-    idx = {s.name.decode(): s.index for s in ex.slave_infos()}
-    arm = vrefs(folder / "resources" / "BackhoeMechanics.fmu")["x_dipper"]
-    ref = vrefs(folder / "resources" / "Trajectory.fmu")["x_ref"]
-    n = int(round(duration * 1000))
-    obs = CosimObserver.create_time_series(buffer_size=n + 10)
-    ex.add_observer(obs)
-    obs.start_time_series(idx["arm"], arm, CosimVariableType.REAL)
-    obs.start_time_series(idx["traj"], ref, CosimVariableType.REAL)
-    assert ex.simulate_until(target_time=n * NS), "libcosim stopped the simulation"
-    x, r, step = [], [], 0
-    while step <= n:
-        _, sa, a = obs.time_series_real_samples(idx["arm"], arm, step, 2000)
-        _, sb, b = obs.time_series_real_samples(idx["traj"], ref, step, 2000)
-        assert sa == sb and sa and sa[0] == step
-        x += a
-        r += b
-        step = sa[-1] + 1
-    return np.array(x), np.array(r)
-
-
-def rms(a):
-    return math.sqrt(float(np.mean(np.square(a))))
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("scenario, controller", [("progressive", "vff-pi-hp"), ("abrupt", "p")])
-def test_libcosim_runs_a_whole_thesis_scenario_from_the_system_file(built, scenario,
-                                                                     controller):
-    x, r = libcosim_run(built.folder, variant_name(scenario, controller), 20.0)
-    assert len(x) == 20001 and np.isfinite(x).all()
-    ours = run_cosim(scenario, controller, ssp=built["ssp"], coupling="jacobi")
-    assert ours.error is None
-    lc_rms, our_rms = rms(x - r), ours.metrics().rms
-    print(f"{scenario}/{controller}: libcosim RMS {lc_rms:.6g} m, ours (Jacobi) {our_rms:.6g} m")
-    assert lc_rms == pytest.approx(our_rms, rel=0.10)
-    # the same sampled trajectory (libcosim samples after each step; ours at the step start)
-    assert np.max(np.abs(r - ours.data["x_ref"])) < 1e-12
-    assert rms(x - ours.x_dipper) < 0.1 * our_rms
 
 
 def test_libcosim_reads_every_variant_of_the_system_file(built):

@@ -251,7 +251,7 @@ def _rezip(src: Path, dest: Path, replace=None) -> Path:
 _RUN_FMU = r"""
 import json, sys
 from fmpy import simulate_fmu
-r = simulate_fmu(sys.argv[1], start_values={"drive": "dipper", "u": 30.0, "x": 0.3,
+r = simulate_fmu(sys.argv[1], start_values={"u": 30.0, "x": 0.3,
                  "f_hold": 1e4, "p_s": 180e5}, stop_time=0.2, step_size=1e-3,
                  output=["p_a", "p_b", "f_mean", "q_s", "x_v"])
 print(json.dumps([list(map(float, row)) for row in r]))
@@ -261,7 +261,7 @@ print(json.dumps([list(map(float, row)) for row in r]))
 @pytest.mark.fmu
 def test_an_fmu_without_or_with_a_broken_compiled_module_runs_its_python_kernels(built,
                                                                                   tmp_path):
-    fmu = built.fmus["ValveCylinder"]
+    fmu = built.fmus["DipperDrive"]
     with zipfile.ZipFile(fmu) as z:
         assert any(n.endswith(native.LIBRARY) for n in z.namelist())
     variants = {"bundled": fmu,
@@ -339,9 +339,9 @@ def test_a_build_without_python_headers_makes_python_fmus_and_rebuilds_them_late
     monkeypatch.setattr(native, "_python_include", lambda: tmp_path / "no-headers")
     build_all(tmp_path / "b", quiet=True)
     assert "no Python headers" in capsys.readouterr().err
-    with zipfile.ZipFile(tmp_path / "b" / "ValveCylinder.fmu") as z:
+    with zipfile.ZipFile(tmp_path / "b" / "DipperDrive.fmu") as z:
         assert not any(n.endswith(native.LIBRARY) for n in z.namelist())
     monkeypatch.undo()
     build_all(tmp_path / "b", quiet=True)   # now with headers: rebuilt with the kernels
-    with zipfile.ZipFile(tmp_path / "b" / "ValveCylinder.fmu") as z:
+    with zipfile.ZipFile(tmp_path / "b" / "DipperDrive.fmu") as z:
         assert any(n.endswith(native.LIBRARY) for n in z.namelist())

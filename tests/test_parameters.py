@@ -33,7 +33,7 @@ from cosim.parameters import (
 from cosim.reference import ReferenceSimulation
 from cosim.system import check_overrides, expand_groups, run_parameters
 
-FMU_TABLES = {"ValveCylinder": DRIVE_SETTINGS, "BackhoeMechanics": ARM_SETTINGS,
+FMU_TABLES = {"DipperDrive": DRIVE_SETTINGS, "BackhoeMechanics": ARM_SETTINGS,
               "Controller": CONTROL_SETTINGS, "Payload": LOAD_SETTINGS,
               "HydraulicPowerUnit": POWER_UNIT_SETTINGS}
 
@@ -117,7 +117,7 @@ def test_groups_and_run_overrides():
     assert ov["boom"] == {"k_a_scale": 0.8} and ov["dipper"] == {"k_a_scale": 0.77}
     p = run_parameters("abrupt", "3smc", {"drives": {"eps_air_scale": 2.0},
                                          "arm": {"x0_boom": 0.01}})
-    assert p["bucket"] == {"drive": "bucket", "eps_air_scale": 2.0}
+    assert p["bucket"] == {"eps_air_scale": 2.0}
     assert p["arm"]["x0_boom"] == 0.01 and p["ctrl"] == {"law": "3smc", "scenario": "abrupt"}
     with pytest.raises(ParameterError, match="ctrl.law is set by the run"):
         check_overrides({"ctrl": {"law": "p"}}, "abrupt", "3smc")

@@ -292,10 +292,12 @@ def _edit_ssd(folder: Path, xpath: str, **attrs) -> None:
      "component hpu: connector p_s has unit 'bar', the FMU says 'Pa'"),
     ("//ssd:Component[@name='hpu']//ssd:Connector[@name='p_s']", {"kind": "input"},
      "component hpu: connector p_s is declared 'input', the FMU says 'output'"),
-    ("//ssd:Component[@name='boom']//ssv:Parameter[@name='drive']/ssv:String",
+    ("(//ssd:Component[@name='load']//ssv:Parameter[@name='kind']/ssv:String)[1]",
      {"value": ""}, None),
-    ("//ssd:Component[@name='arm']//ssv:Parameter[@name='x0_boom']/ssv:Real",
-     {"value": "abc"}, "component arm: "),
+    ("(//ssd:Component[@name='arm']//ssv:Parameter[@name='x0_boom']/ssv:Real)[1]",
+     {"value": "abc"}, "component arm, parameter set 'progressive_vff-pi-hp': "),
+    ("(//ssd:Component[@name='arm']//ssv:Parameter[@name='x0_boom']/ssv:Real)[5]",
+     {"value": "7"}, "component arm.x0_boom = 7.0 m: outside the declared range"),
 ])
 def test_a_system_file_that_contradicts_its_fmus_is_named(built, tmp_path, xpath, attrs,
                                                          expect):
