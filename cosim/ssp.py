@@ -8,9 +8,13 @@ same unit) and every parameter binding, raising :class:`SystemDescriptionError` 
 naming the culprit. Replacing an instance's FMU (:func:`replace_fmu`) re-runs the same checks, so
 a replacement that does not honour the interface is rejected with the list of what differs.
 
-Variants: an SSP archive may hold several ``.ssd`` files beside the default
+Variants and parameter sets: an SSP archive may hold several ``.ssd`` files beside the default
 ``SystemStructure.ssd`` (SSP 1.0, "variants"); ``read_system(path, variant="abrupt_p")`` reads
-``abrupt_p.ssd``. libcosim takes a variant as the path of its ``.ssd`` in an unpacked folder.
+``abrupt_p.ssd``. A component may carry several parameter sets (``ParameterBinding`` elements,
+inline or ``.ssv`` files): ``read_system(path, parameter_set="abrupt_p")`` applies the sets of
+that name, as Ecos's ``--parameterSet`` does, and without a name each component's first set
+applies, as in libcosim (which takes a variant as the path of its ``.ssd`` in an unpacked
+folder).
 
 Annotations this project writes and reads (other tools ignore them):
 

@@ -1,9 +1,11 @@
 """The backhoe system as plain data: instances, parameters, connections and coupling order.
 
-The build (:mod:`cosim.build`) writes it as the SSP file ``BackhoeSystem.ssp``: the default
-``SystemStructure.ssd`` holds the parameters of one thesis run (progressive load, VFF-PI-HP),
-and one variant ``<scenario>_<controller>.ssd`` per run of Table 8.1 (:func:`variant_name`),
-so that any SSP tool can run every experiment. The co-simulation master reads the same file.
+The build (:mod:`cosim.build`) writes it as the SSP file ``BackhoeSystem.ssp``:
+``SystemStructure.ssd`` holds every run of Table 8.1 as a parameter set named after its variant
+(:func:`parameter_sets`, :func:`variant_name`), the default run (:data:`DEFAULT_RUN`: progressive
+load, VFF-PI-HP) first; one variant ``<scenario>_<controller>.ssd`` per run holds its own set, so
+that any SSP tool can run every experiment. The FMUs' start values are the default run, so a
+tool that applies no parameter runs it too. The co-simulation master reads the same file.
 
 Coupling order (:data:`COUPLING_ORDER`, written into the SSD as an annotation): the order that
 reproduces the sampled-data loop of the monolithic reference with Gauss-Seidel coupling at the
