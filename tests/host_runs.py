@@ -2,6 +2,7 @@
 says to run it; used by ``tests/test_hosts.py`` in a process of its own per run.
 
     python tests/host_runs.py HOST BUILD_FOLDER VARIANT STOP_TIME OUT.npz
+    python tests/host_runs.py --table BUILD_FOLDER       # every run in every host: the docs' table
 
 ``HOST`` is ``ours`` (this project's master, Jacobi coupling), ``libcosim`` (libcosimpy),
 ``ecos`` (Ecos's ``ecos simulate`` program, from ecospy) or ``container`` (the FMU container of
@@ -157,7 +158,59 @@ HOSTS = {"ours": run_ours, "libcosim": run_libcosim, "ecos": run_ecos,
          "container": run_container}
 
 
+def table(build: str) -> str:
+    """Every run of Table 8.1 and the default system in every host, two runs at a time (each in
+    a process of its own): the Markdown table of ``docs/fmus-in-other-tools.md``."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from components.experiments import get_scenario
+    from cosim.system import DEFAULT_RUN, runs, variant_name
+
+    variants = ["default"] + [variant_name(*r) for r in runs()]
+    laws = {"p": "P", "vff-pi-hp": "VFF-PI-HP", "3smc": "3SMC"}
+    tmp = Path(tempfile.mkdtemp(prefix="host_table_"))
+
+    def stop(v):
+        return get_scenario(DEFAULT_RUN[0] if v == "default" else v.split("_", 1)[0]).duration
+
+    def run(job):
+        v, h = job
+        out = tmp / f"{v}-{h}.npz"
+        p = subprocess.run([sys.executable, __file__, h, build, v, repr(stop(v)), str(out)],
+                           capture_output=True, text=True)
+        if p.returncode != 0:
+            raise RuntimeError(f"{h} on {v} failed:\n{p.stderr[-2000:]}")
+        return job, np.load(out)
+
+    with ThreadPoolExecutor(2) as pool:
+        got = dict(pool.map(run, [(v, h) for v in variants for h in HOSTS]))
+    rows = ["| run | ours, Jacobi: RMS [mm] | libcosim | Ecos | FMU container |",
+            "|---|---|---|---|---|"]
+    for v in variants:
+        ours = got[(v, "ours")]
+        cells = []
+        for h in ("libcosim", "ecos", "container"):
+            d = got[(v, h)]
+            n = len(d["x"])
+            gap = float(np.max(np.abs(d["x"] - ours["x"][:n])))
+            rms = float(np.sqrt(np.mean(np.square(d["x"] - d["x_ref"]))))
+            ref = float(np.sqrt(np.mean(np.square((ours["x"] - ours["x_ref"])[:n]))))
+            cells.append("identical" if gap == 0.0 else "same to its 6 decimals"
+                         if h == "ecos" and gap <= 0.5e-6 + 1e-15 else
+                         f"{100 * (rms / ref - 1):+.2f} %")
+        scenario, law = (DEFAULT_RUN if v == "default" else v.split("_", 1))
+        name = "default: `BackhoeSystem.ssp` as it is" if v == "default" else \
+            f"{scenario} / {laws[law]}"
+        rms = float(np.sqrt(np.mean(np.square(ours["x"] - ours["x_ref"])))) * 1e3
+        rows.append(f"| {name} | {rms:.6g} | " + " | ".join(cells) + " |")
+    shutil.rmtree(tmp, ignore_errors=True)
+    return "\n".join(rows) + "\n"
+
+
 def main(argv: list[str]) -> int:
+    if argv and argv[0] == "--table":
+        print(table(argv[1]), end="")
+        return 0
     host, build, variant, stop, out = argv
     with tempfile.TemporaryDirectory(prefix=f"host_{host}_") as tmp:
         x, x_ref, call = HOSTS[host](Path(build), variant, float(stop), Path(tmp))
