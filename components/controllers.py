@@ -371,6 +371,12 @@ class SmcController(Controller):
             self._u = saturate(self._u + par.sample_time * self._rate(e), par.u_max)
         return self._u
 
+    @property
+    def derivative_signs(self) -> tuple[float, float]:
+        """The estimated signs ``(s_v, s_a)`` of the error's velocity and acceleration that the
+        last sample used (-1, 0 or 1)."""
+        return self._s_v, self._s_a
+
     def _rate(self, e: float) -> float:
         """du/dt of eq. 8.1 with lambda on the sign ``params.lambda_on`` names."""
         par = self.params

@@ -76,6 +76,93 @@ THESIS_FIGURES_8: dict[tuple[str, str], TrackingMetrics] = {
 }
 
 
+@dataclass(frozen=True)
+class Axis:
+    """The labelled range of one axis of a thesis figure: first and last tick label and their
+    spacing, in SI units (MATLAB's automatic limits lie on ticks)."""
+
+    lo: float
+    hi: float
+    tick: float
+    unit: str = "Pa"
+
+    def verdict(self, lo: float, hi: float) -> str:
+        """``inside``, ``within one tick`` or ``outside`` for a signal spanning ``[lo, hi]``."""
+        if self.lo <= lo and hi <= self.hi:
+            return "inside"
+        if self.lo - self.tick <= lo and hi <= self.hi + self.tick:
+            return "within one tick"
+        return "outside"
+
+    def text(self, scale: float = 1e5, unit: str = "bar") -> str:
+        return f"{self.lo / scale:g}-{self.hi / scale:g} {unit}"
+
+
+@dataclass(frozen=True)
+class ChapterEightFigure:
+    """The axes of one of Figures 8.2-8.10: the tracking error (m), the dipper valve output (%)
+    and the chamber pressures A and B (Pa, one panel), each as labelled. Each panel holds the
+    experimental and the simulated curve of the thesis, so its range bounds both."""
+
+    figure: str
+    page: int
+    error: Axis
+    command: Axis
+    pressure: Axis
+
+
+_P = Axis(0.0, 200e5, 50e5, "Pa")   # every pressure panel: 0-200 bar, ticks of 50
+
+
+def _e(lo: float, hi: float, tick: float) -> Axis:
+    return Axis(lo, hi, tick, "m")
+
+
+def _u(lo: float, hi: float, tick: float) -> Axis:
+    return Axis(lo, hi, tick, "%")
+
+
+#: The axes of Figures 8.2-8.10 (thesis pages 95-103), read off their tick labels.
+THESIS_FIGURE_AXES_8: dict[tuple[str, str], ChapterEightFigure] = {
+    ("acceleration", "p"): ChapterEightFigure("8.2", 95, _e(-0.1, 0.1, 0.05),
+                                              _u(-60, 40, 20), _P),
+    ("acceleration", "vff-pi-hp"): ChapterEightFigure("8.3", 96, _e(-2e-3, 6e-3, 2e-3),
+                                                      _u(-100, 50, 50), _P),
+    ("acceleration", "3smc"): ChapterEightFigure("8.4", 97, _e(-2e-3, 6e-3, 2e-3),
+                                                 _u(-60, 40, 20), _P),
+    ("progressive", "p"): ChapterEightFigure("8.5", 98, _e(-0.1, 0.1, 0.05),
+                                             _u(-20, 40, 20), _P),
+    ("progressive", "vff-pi-hp"): ChapterEightFigure("8.6", 99, _e(-4e-3, 6e-3, 2e-3),
+                                                     _u(-40, 40, 20), _P),
+    ("progressive", "3smc"): ChapterEightFigure("8.7", 100, _e(-5e-3, 10e-3, 5e-3),
+                                                _u(-40, 60, 20), _P),
+    ("abrupt", "p"): ChapterEightFigure("8.8", 101, _e(-0.1, 0.1, 0.05), _u(-20, 40, 20), _P),
+    ("abrupt", "vff-pi-hp"): ChapterEightFigure("8.9", 102, _e(-4e-3, 6e-3, 2e-3),
+                                                _u(-40, 60, 20), _P),
+    ("abrupt", "3smc"): ChapterEightFigure("8.10", 103, _e(-0.01, 0.01, 0.005),
+                                           _u(-40, 60, 20), _P),
+}
+
+EXTREMES = ("error_m", "u_dipper_pct", "p_a_pa", "p_b_pa")
+"""The signals whose ranges a run keeps (``extremes`` in ``summary.json``): the dipper's
+tracking error ``x - x_ref``, its valve command and its chamber pressures."""
+
+
+def figure_verdicts(scenario: str, controller: str, extremes: dict) -> dict[str, str]:
+    """How a run's ``extremes`` (``{name: [lo, hi]}`` of :data:`EXTREMES`) sit in the axes of
+    its figure of Chapter 8: ``{"error", "command", "pressure"}`` -> ``inside``, ``within one
+    tick`` or ``outside``; the error is judged both ways round (the thesis does not say its
+    sign), the better verdict counts."""
+    fig = THESIS_FIGURE_AXES_8[(scenario, controller)]
+    lo, hi = extremes["error_m"]
+    order = ("inside", "within one tick", "outside")
+    error = min(fig.error.verdict(lo, hi), fig.error.verdict(-hi, -lo), key=order.index)
+    p = (min(extremes["p_a_pa"][0], extremes["p_b_pa"][0]),
+         max(extremes["p_a_pa"][1], extremes["p_b_pa"][1]))
+    return {"error": error, "command": fig.command.verdict(*extremes["u_dipper_pct"]),
+            "pressure": fig.pressure.verdict(*p)}
+
+
 def _as_1d(name: str, values) -> np.ndarray:
     arr = np.asarray(values, dtype=float)
     if arr.ndim != 1 or arr.size == 0:

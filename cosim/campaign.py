@@ -17,7 +17,11 @@ import os
 import tempfile
 from pathlib import Path
 
-from components.metrics import THESIS_TABLE_8_1
+from components.metrics import (
+    THESIS_FIGURE_AXES_8,
+    THESIS_TABLE_8_1,
+    figure_verdicts,
+)
 from components.parameters.names import LAW_NAMES, SCENARIO_NAMES
 
 from .results import write_summary
@@ -294,4 +298,34 @@ def format_table(rows: list[dict]) -> str:
             f"{_fmt(th.rms if th else None):>10}{_fmt(ratio_rms, '.2f'):>7}"
             f"{_fmt(peak):>10}{_fmt(th.peak if th else None):>10}"
             f"{_fmt(ratio_peak, '.2f'):>7}  {note[:70]}")
+    return "\n".join(lines)
+
+
+def format_figure_table(rows: list[dict]) -> str:
+    """Each run's extremes of the dipper's error, command and chamber pressures beside the axes
+    of its Figure 8.2-8.10 (which hold the rig's and the thesis' simulated curves), with the
+    verdict: inside the axis, within one tick of it, or outside."""
+    head = (f"{'scenario':<13}{'controller':<11}{'fig.':<5}{'error [mm]':>16}{'axis':>12}  "
+            f"{'':<6}{'command [%]':>14}{'axis':>11}  {'':<6}{'pressure [bar]':>15}"
+            f"{'axis':>9}  ")
+    lines = [head, "-" * (len(head) + 6)]
+    short = {"inside": "in", "within one tick": "1 tick", "outside": "OUT"}
+
+    def span(axis, scale):
+        return f"[{axis.lo / scale:g}, {axis.hi / scale:g}]"
+
+    for r in rows:
+        ext = r.get("extremes")
+        fig = THESIS_FIGURE_AXES_8.get((r["scenario"], r["controller"]))
+        if not ext or fig is None:
+            continue
+        v = figure_verdicts(r["scenario"], r["controller"], ext)
+        e, u = ext["error_m"], ext["u_dipper_pct"]
+        p = (min(ext["p_a_pa"][0], ext["p_b_pa"][0]), max(ext["p_a_pa"][1], ext["p_b_pa"][1]))
+        lines.append(
+            f"{r['scenario']:<13}{r['controller']:<11}{fig.figure:<5}"
+            f"{e[0] * 1e3:>8.2f}{e[1] * 1e3:>8.2f}{span(fig.error, 1e-3):>12}  "
+            f"{short[v['error']]:<6}{u[0]:>7.1f}{u[1]:>7.1f}{span(fig.command, 1.0):>11}  "
+            f"{short[v['command']]:<6}{p[0] / 1e5:>7.0f}{p[1] / 1e5:>8.0f}"
+            f"{span(fig.pressure, 1e5):>9}  {short[v['pressure']]}")
     return "\n".join(lines)

@@ -44,7 +44,7 @@ from components.parameters.control import PParams, VffPiHpParams
 from components.parameters.names import CYLINDERS, LAW_NAMES
 
 from .calibrate import NOISE_P, NOISE_X
-from .campaign import ENGINES, Campaign, CampaignError, format_table
+from .campaign import ENGINES, Campaign, CampaignError, format_figure_table, format_table
 
 
 def parameter_options(sp) -> None:
@@ -158,6 +158,17 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--build-dir", type=Path, default=None,
                     help="build folder of the FMUs (default: the default build folder)")
     rd.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    from .analysis.smc import add_arguments as smc_arguments
+    from .identify import add_arguments as identify_arguments
+
+    smc_arguments(sub.add_parser(
+        "smc", help="what the 3SMC law sees in a campaign's runs: the coherence of its signs, "
+                    "the dipper's ripple; section 7.3.3's filter test"))
+
+    identify_arguments(sub.add_parser(
+        "identify", help="identify the dipper valve's flow gain on the three P runs, then "
+                         "predict VFF-PI-HP and 3SMC with it"))
 
     ag = sub.add_parser("agreement", help="co-simulation vs reference, judged by the "
                                           "reference's own spread under tighter tolerances")
@@ -410,6 +421,14 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == "agreement":
         return _agreement(args)
+    if args.command == "smc":
+        from .analysis.smc import smc_command
+
+        return smc_command(args)
+    if args.command == "identify":
+        from .identify import identify_command
+
+        return identify_command(args)
     if args.command == "readings":
         from .build import BuildError
         from .engine import ensure_built
@@ -492,6 +511,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     rows = campaign.run()
     print(format_table(rows))
+    figures = format_figure_table(rows)
+    if figures.count("\n") > 1:
+        print("\nranges beside the axes of Figures 8.2-8.10 (in: inside, 1 tick: within one "
+              "tick, OUT: outside)")
+        print(figures)
     print(f"\nresults in {args.out.resolve()} (summary.json, CSV time series, PNG plots)")
     for r in rows:
         if r.get("status") not in ("complete", None):

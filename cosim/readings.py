@@ -21,10 +21,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from components.metrics import THESIS_TABLE_8_1
+from components.metrics import THESIS_TABLE_8_1, figure_verdicts
 from components.parameters.hydraulics import VERIFICATION_COMMAND_DELAYS
 from components.parameters.mechanics import DIPPER_FRICTION
 from components.parameters.names import CYLINDERS, LAW_NAMES, SCENARIO_NAMES
+
+IDENTIFIED_K_A = 0.822
+"""The dipper valve's flow-gain factor identified on the three P runs of Table 8.1
+(``python -m cosim identify``: 0.822 with a tolerance of 0.005)."""
 
 
 @dataclass(frozen=True)
@@ -52,7 +56,9 @@ READINGS: tuple[Reading, ...] = (
         "imply 0.75-0.77 K_A - the dipper's area ratio alpha = 0.754, a factor the two "
         "equations may have lost.",
         {"k_a_scale = 0.77 (the gain the feed-forward gains imply)":
-         {"dipper": {"k_a_scale": 0.77}}}),
+         {"dipper": {"k_a_scale": 0.77}},
+         f"k_a_scale = {IDENTIFIED_K_A:g} (identified on the three P runs)":
+         {"dipper": {"k_a_scale": IDENTIFIED_K_A}}}),
     Reading(
         "smc-lambda", "Which sign the 3SMC weight lambda multiplies (eqs. 7.5, 7.6, 7.30, 8.1)",
         "sgn(e)",
@@ -82,11 +88,25 @@ READINGS: tuple[Reading, ...] = (
     Reading(
         "damping", "Damping of the dipper drive",
         "Table C.5 friction (zeta = 0.047 at the worst case)",
-        "The P loop's 10 dB gain margin (section 6.2) implies zeta of about 0.08-0.1; the "
+        "The P loop's 10 dB gain margin (section 6.2) implies zeta of about 0.1; the "
         "fitted viscous friction of Table C.5 gives 0.047. Higher damping would have to "
         "come from friction or leakage the thesis does not print.",
-        {"dipper viscous friction x 1.75 (zeta about 0.08)":
-         {"arm": {"b_dipper": 1.75 * DIPPER_FRICTION.B}}}),
+        {"dipper viscous friction x 2.35 (zeta 0.10 at the worst case)":
+         {"arm": {"b_dipper": 2.35 * DIPPER_FRICTION.B}}}),
+    Reading(
+        "spool", "Small-signal response of the dipper valve",
+        "the data-sheet spool dynamics of Appendix B (eq. B.6: 110 Hz and 75 Hz)",
+        "The 3SMC law dithers the command by a few percent; a pilot-operated valve's response "
+        "to small commands can differ from the data sheet's, which the thesis does not "
+        "measure.",
+        {"spool frequencies x 0.5": {"dipper": {"spool_speed_scale": 0.5}},
+         "spool frequencies x 2": {"dipper": {"spool_speed_scale": 2.0}}}),
+    Reading(
+        "hoses", "Compliance of the dipper's hoses",
+        "none: the chambers' oil with its air (eqs. 2.43-2.45)",
+        "The thesis names hose dilation among what its model leaves out; a hose as stiff as "
+        "the oil halves the effective bulk modulus.",
+        {"bulk modulus of the oil halved (5e8 Pa)": {"dipper": {"beta_fluid": 5e8}}}),
     Reading(
         "delays", "Command delays in the control runs",
         "none beyond the valves' own dynamics",
@@ -132,7 +152,9 @@ def measure(out: str | Path, engine: str = "cosim", jobs: int | None = None,
                 "wall_time_s": time.perf_counter() - t0,
                 "runs": {f"{r['scenario']}/{r['controller']}":
                          {"status": r.get("status"), "rms_error_m": r.get("rms_error_m"),
-                          "peak_error_m": r.get("peak_error_m"), "error": r.get("error")}
+                          "peak_error_m": r.get("peak_error_m"), "error": r.get("error"),
+                          "max_pressure_pa": r.get("max_pressure_pa"),
+                          "extremes": r.get("extremes")}
                          for r in rows}}
 
     todo = [(None, None, LAW_NAMES)]
@@ -185,6 +207,24 @@ def ranking_holds(runs: dict) -> bool | None:
     return True
 
 
+def _chapter_8(runs: dict) -> list[str]:
+    """The cells of the Chapter 8 evidence beyond Table 8.1 for one alternative's runs."""
+    vff, smc = runs.get("acceleration/vff-pi-hp", {}), runs.get("acceleration/3smc", {})
+    ratio = ("-" if not vff.get("rms_error_m") or smc.get("rms_error_m") is None
+             else f"{smc['rms_error_m'] / vff['rms_error_m']:.1f}")
+    pressures = [runs.get(f"{s}/3smc", {}).get("max_pressure_pa") for s in SCENARIO_NAMES]
+    pmax = "-" if None in pressures else f"{max(pressures) / 1e5:.0f}"
+    out = []
+    for key, r in runs.items():
+        if not r.get("extremes"):
+            continue
+        s, c = key.split("/")
+        short = {"p": "P", "vff-pi-hp": "VFF", "3smc": "3SMC"}[c]
+        out += [f"{s[:3]} {short} {panel}" for panel, v in
+                figure_verdicts(s, c, r["extremes"]).items() if v == "outside"]
+    return [ratio, pmax, ", ".join(out) or "none"]
+
+
 def format_readings(doc: dict) -> str:
     """The Markdown table: RMS / Table 8.1 per run, per alternative, beside the defaults."""
     keys = [f"{s}/{c}" for s in SCENARIO_NAMES for c in LAW_NAMES]
@@ -192,7 +232,7 @@ def format_readings(doc: dict) -> str:
              "p": "P", "vff-pi-hp": "VFF", "3smc": "3SMC"}
     head = ["reading", "alternative"] + [
         f"{short[k.split('/')[0]]} {short[k.split('/')[1]]}" for k in keys] + [
-        "in x1.5", "ranking"]
+        "in x1.5", "ranking", "3SMC / VFF acc", "3SMC max p [bar]", "outside figure axes"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     base = doc["default"]["runs"]
 
@@ -211,7 +251,8 @@ def format_readings(doc: dict) -> str:
                      and 1 / 1.5 <= x <= 1.5)
         rank = ranking_holds(merged)
         return ("| " + " | ".join([name, label, *cells, f"{inside}/9",
-                                   {True: "yes", False: "no", None: "-"}[rank]]) + " |")
+                                   {True: "yes", False: "no", None: "-"}[rank],
+                                   *_chapter_8(merged)]) + " |")
 
     lines.append(row("defaults", "the chosen readings", base))
     for e in doc["readings"]:
@@ -221,7 +262,11 @@ def format_readings(doc: dict) -> str:
     lines.append("RMS tracking error / Table 8.1 RMS per run (engine "
                  f"{doc['engine']}); in parentheses: a run the alternative does not change "
                  "(the default's figure). 'in x1.5': runs within a factor 1.5 of Table 8.1; "
-                 "'ranking': VFF-PI-HP < 3SMC < P in every scenario.")
+                 "'ranking': VFF-PI-HP < 3SMC < P in every scenario; '3SMC / VFF acc': the "
+                 "two laws' RMS errors on the acceleration run (rig 1.64); '3SMC max p': the "
+                 "largest chamber pressure of the three 3SMC runs (Figures 8.4, 8.7, 8.10: "
+                 "0-200 bar axes); 'outside figure axes': the panels of Figures 8.2-8.10 that "
+                 "a run's error, command or pressures leave by more than a tick.")
     return "\n".join(lines)
 
 

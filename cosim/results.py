@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from components.metrics import tracking_metrics
+from components.metrics import EXTREMES, tracking_metrics
 from components.parameters.names import CYLINDERS
 
 SCALARS = ("t", "x_ref", "v_ref", "a_ref", "p_a", "p_b", "p_s", "x_v", "f_dipper", "q_supply",
@@ -129,8 +129,12 @@ class RunResult:
         if self.n:
             m = self.metrics().as_dict()
             row.update(rms_error_m=m["rms_error_m"], peak_error_m=m["peak_error_m"])
+            signals = (self.tracking_error, self.data["u"][:, 1], self.data["p_a"],
+                       self.data["p_b"])
+            row["extremes"] = {name: [float(np.min(a)), float(np.max(a))]
+                               for name, a in zip(EXTREMES, signals, strict=True)}
         else:
-            row.update(rms_error_m=None, peak_error_m=None)
+            row.update(rms_error_m=None, peak_error_m=None, extremes=None)
         row.update(sim_time_s=self.sim_time, wall_time_s=self.wall_time, error=self.error)
         row.update(self.info)
         return row
@@ -239,6 +243,9 @@ class StreamingResult:
         self._ie, self._ipa, self._ipb = ix["error"], ix["p_a"], ix["p_b"]
         self._ips, self._iq = ix["p_s"], ix["q_supply"]
         self._acc = [0.0, 0.0, 0.0, 0.0]   # sum e^2, max |e|, max pressure, energy
+        #: columns of :data:`~components.metrics.EXTREMES` and their running [min, max]
+        self._ix_ext = (ix["error"], ix["u_dipper"], ix["p_a"], ix["p_b"])
+        self._ext = [[math.inf, -math.inf] for _ in EXTREMES]
         self._last: tuple[float, float] | None = None
 
     def put(self, k: int, **values) -> None:
@@ -257,6 +264,12 @@ class StreamingResult:
         if self._last is not None:
             acc[3] += (row[0] - self._last[0]) * self._last[1]
         self._last = (row[0], power)
+        for (i, ext) in zip(self._ix_ext, self._ext, strict=True):
+            value = row[i]
+            if value < ext[0]:
+                ext[0] = value
+            if value > ext[1]:
+                ext[1] = value
         self.n = max(self.n, k + 1)
         if self.probe is not None:
             self.probe.mem[1:] = (self.n, row[0], *acc)
@@ -292,8 +305,12 @@ class StreamingResult:
     def summary(self) -> dict:
         """One row of ``summary.json`` (as :meth:`RunResult.summary`, plus the extra metrics)."""
         s2, me, mp, en = self._acc
-        return summary_row(self.scenario, self.controller, self.engine, self.n, s2, me,
-                           self.sim_time, self.wall_time, self.error, mp, en, self.info)
+        row = summary_row(self.scenario, self.controller, self.engine, self.n, s2, me,
+                          self.sim_time, self.wall_time, self.error, mp, en, self.info)
+        if self.n:
+            row["extremes"] = {name: list(ext) for name, ext in zip(EXTREMES, self._ext,
+                                                                     strict=True)}
+        return row
 
 
 def summary_row(scenario, controller, engine, n, sum_e2, max_e, sim_time, wall_time, error,

@@ -54,6 +54,7 @@ import numpy as np
 from components.controllers import deadband_compensate
 from components.drive import ValveCylinder
 from components.mechanics import Arm
+from components.metrics import Axis
 from components.parameters.hydraulics import (
     VERIFICATION_COMMAND_DELAYS,
     DriveParams,
@@ -90,27 +91,6 @@ class Posture:
     def __post_init__(self) -> None:
         if len(self.strokes) != 4 or len(self.sources) != 4:
             raise ValueError(f"posture {self.name}: need 4 strokes and 4 sources")
-
-
-@dataclass(frozen=True)
-class Axis:
-    """The labelled range of one axis of a thesis figure (first and last tick label, spacing)."""
-
-    lo: float
-    hi: float
-    tick: float
-    unit: str = "Pa"
-
-    def verdict(self, lo: float, hi: float) -> str:
-        """``inside``, ``within one tick`` or ``outside`` for a signal spanning ``[lo, hi]``."""
-        if self.lo <= lo and hi <= self.hi:
-            return "inside"
-        if self.lo - self.tick <= lo and hi <= self.hi + self.tick:
-            return "within one tick"
-        return "outside"
-
-    def text(self, scale: float = BAR, unit: str = "bar") -> str:
-        return f"{self.lo / scale:g}-{self.hi / scale:g} {unit}"
 
 
 @dataclass(frozen=True)

@@ -238,3 +238,15 @@ def test_build_writes_parameters_into_the_system_file(tmp_path):
         system = read_system(b.ssp, tmp_path / f"x{variant}", variant=variant)
         assert system.components["bucket"].parameters["k_a_scale"] == 0.77
         assert system.components["ctrl"].parameters["smc_n_filter"] == 5
+
+
+def test_the_spool_speed_setting_scales_the_valve_dynamics():
+    from components.parameters.settings import drive_from_settings
+
+    base = drive_params("dipper").valve.spool
+    fast = drive_from_settings("dipper", spool_speed_scale=2.0).valve.spool
+    assert (fast.f1, fast.f2) == (2 * base.f1, 2 * base.f2)
+    assert (fast.zeta, fast.delay) == (base.zeta, base.delay)
+    assert drive_from_settings("dipper") == drive_params("dipper")
+    with pytest.raises(ParameterError, match="spool_speed_scale"):
+        drive_from_settings("dipper", spool_speed_scale=0.0)

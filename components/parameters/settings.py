@@ -142,6 +142,10 @@ DRIVE_SETTINGS = _table(
             positive=True),
     Setting("c_leak_scale", 1.0, "1",
             "factor on the internal leakage coefficient of Tables 3.1-3.4", low=0.0),
+    Setting("spool_speed_scale", 1.0, "1",
+            "factor on the corner and natural frequencies of the spool dynamics of Appendix B "
+            "(eqs. B.6, B.8, B.13): the valve's small-signal response", positive=True,
+            high=10.0),
 )
 
 
@@ -162,6 +166,9 @@ def drive_from_settings(drive: str, **settings):
                                   beta_fluid=s["beta_fluid"])
         if s["c_leak_scale"] != 1.0:
             cyl = cyl.replace(c_leak=cyl.c_leak * s["c_leak_scale"])
+        if s["spool_speed_scale"] != 1.0:
+            sp, k = valve.spool, s["spool_speed_scale"]
+            valve = valve.replace(spool=sp.replace(f1=sp.f1 * k, f2=sp.f2 * k))
         return base.replace(valve=valve, cylinder=cyl, fluid=fluid)
 
 
