@@ -126,8 +126,15 @@ def check_options(engine: str, scenarios, controllers, duration, timeout, jobs,
                 raise CampaignError(str(exc)) from None
         for overrides in checked[:1]:
             _check_fmu_parameters(overrides, fmus)
-    elif options.get("replace") or options.get("ssp"):
-        raise CampaignError("--replace and --ssp apply to --engine cosim only")
+        from .master import step_ratios
+        from .system import STEP_SIZE
+
+        try:
+            step_ratios(options.get("steps") or {}, STEP_SIZE, system.components)
+        except ValueError as exc:
+            raise CampaignError(f"--step: {exc}") from None
+    elif options.get("replace") or options.get("ssp") or options.get("steps"):
+        raise CampaignError("--replace, --ssp and --step apply to --engine cosim only")
 
 
 def _check_fmu_parameters(overrides: dict, fmus: dict) -> None:

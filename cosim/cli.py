@@ -90,6 +90,10 @@ def _parser() -> argparse.ArgumentParser:
                         help="cosim: run INSTANCE with another FMU (repeatable)")
         sp.add_argument("--coupling", choices=("gauss-seidel", "jacobi"),
                         default="gauss-seidel", help="cosim coupling scheme")
+        sp.add_argument("--step", action="append", default=[], metavar="INSTANCE=SECONDS",
+                        help="cosim: the own step of INSTANCE, a whole fraction of the 1 ms "
+                             "communication step (a group: drives, physics = the drives, power "
+                             "unit, load and arm; repeatable)")
         sp.add_argument("--out", type=Path, default=Path("results"),
                         help="output folder (default: %(default)s)")
         sp.add_argument("--duration", type=float, default=None,
@@ -160,8 +164,12 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     from .analysis.smc import add_arguments as smc_arguments
+    from .convergence import add_arguments as convergence_arguments
     from .identify import add_arguments as identify_arguments
 
+    convergence_arguments(sub.add_parser(
+        "convergence", help="the co-simulation against the reference as the physics step "
+                            "falls from 1 to 1/8 ms: differences, coupling energy, orders"))
     smc_arguments(sub.add_parser(
         "smc", help="what the 3SMC law sees in a campaign's runs: the coherence of its signs, "
                     "the dipper's ripple; section 7.3.3's filter test"))
@@ -394,6 +402,26 @@ def _agreement(args) -> int:
     return 0 if ok else 1
 
 
+def _steps(items: list[str]) -> dict[str, float] | None:
+    """``--step INSTANCE=SECONDS`` (groups spread over their instances); ``None`` after naming
+    a malformed one."""
+    from .system import STEP_GROUPS
+
+    out: dict[str, float] = {}
+    for item in items:
+        inst, sep, value = item.partition("=")
+        try:
+            step = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not inst:
+            print(f"error: --step expects INSTANCE=SECONDS, got {item!r}", file=sys.stderr)
+            return None
+        for name in STEP_GROUPS.get(inst, (inst,)):
+            out[name] = step
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if getattr(args, "duration", None) is not None:
@@ -421,6 +449,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == "agreement":
         return _agreement(args)
+    if args.command == "convergence":
+        from .convergence import convergence_command
+
+        return convergence_command(args)
     if args.command == "smc":
         from .analysis.smc import smc_command
 
@@ -487,6 +519,11 @@ def main(argv: list[str] | None = None) -> int:
                 return 2
             replace[inst] = path
         options.update(replace=replace, coupling=args.coupling)
+        steps = _steps(args.step)
+        if steps is None:
+            return 2
+        if steps:
+            options["steps"] = steps
         from .build import BuildError
         from .engine import ensure_built
 
@@ -495,8 +532,8 @@ def main(argv: list[str] | None = None) -> int:
         except BuildError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
-    elif args.replace or args.ssp or args.build_dir:
-        print("error: --replace, --ssp and --build-dir apply to --engine cosim only",
+    elif args.replace or args.ssp or args.build_dir or args.step:
+        print("error: --replace, --ssp, --build-dir and --step apply to --engine cosim only",
               file=sys.stderr)
         return 2
     single = args.command == "run"

@@ -95,12 +95,73 @@ class Recorder:
         self.r.put_row(self.k, head + u + [head[5] - head[1]] + tail + [flows] + rest)
 
 
+class CouplingEnergy:
+    """Tick observer: the energy each power bond's coupling creates (:class:`cosim.system.Bond`),
+    ``W_b - W_a`` summed over every tick at which both sides of the bond stepped, in J.
+
+    It reads the values each side was given and produced from the master's transfer buffers, so
+    it measures what the coupling scheme (Gauss-Seidel or Jacobi, any step) delivered. A bond
+    whose variables an instance does not have (a replaced FMU) is left out.
+    """
+
+    def __init__(self, bonds=None):
+        from .system import BONDS
+
+        self.bonds = dict(BONDS if bonds is None else bonds)
+        self.energy: dict[str, float] = {}
+        self._plan = None
+
+    def _bind(self, ex: Execution) -> None:
+        def out(name):
+            inst, var = name.split(".", 1)
+            s = ex.slaves.get(inst)
+            return None if s is None or var not in s.out_index else (s, s.out_index[var])
+
+        def inp(name):
+            inst, var = name.split(".", 1)
+            s = ex.slaves.get(inst)
+            return None if s is None or var not in s.in_index else (s, s.in_index[var])
+
+        plan = []
+        for key, b in self.bonds.items():
+            ends = (out(b.effort_out), inp(b.flow_in), inp(b.effort_in), out(b.flow_out))
+            if None in ends:
+                continue
+            sides = (ends[0][0], ends[3][0])
+            plan.append((key, b, ends, sides, [ends[0][0].outputs.values[ends[0][1]],
+                                               ends[3][0].outputs.values[ends[3][1]]]))
+            self.energy[key] = 0.0
+        self._plan = plan
+        self._last_tick: dict[str, int] = {}
+
+    def __call__(self, ex: Execution, t: float, dt: float) -> None:
+        if self._plan is None:
+            self._bind(ex)
+        tick = int(round((t - ex.t0) / dt)) if dt > 0 else 0
+        for key, b, ends, (sa, sb), last in self._plan:
+            ha, hb = sa.step, sb.step
+            if ha != hb:
+                continue            # the sides step at different rates: no common step
+            if tick % int(round(ha / dt)) != 0:
+                continue            # neither side stepped at this tick
+            (ea, ia), (fa, ja), (eb, ib), (fb, jb) = ends
+            e_a = ea.outputs.values[ia]
+            f_b = fb.outputs.values[jb]
+            effort = e_a if b.effort_mean else 0.5 * (last[0] + e_a)
+            flow_b = (f_b - last[1]) if b.position else f_b * ha
+            w_a = effort * fa.inputs.values[ja] * ha
+            w_b = eb.inputs.values[ib] * flow_b
+            self.energy[key] += w_b - w_a
+            last[0], last[1] = e_a, f_b
+
+
 def run_cosim(scenario: str, controller: str, duration: float | None = None,
               ssp: str | Path | None = None, replace: dict[str, str] | None = None,
               coupling: str = "gauss-seidel", step_size: float = 1e-3,
               events=(), order=None, recorder=None, should_stop=None, probe=None,
               workdir: str | Path | None = None, parameters: dict | None = None,
-              cache: str | Path | None = None) -> RunResult:
+              cache: str | Path | None = None, steps: dict[str, float] | None = None
+              ) -> RunResult:
     """Run one scenario x controller through the FMUs.
 
     A bad system or option raises (:class:`~cosim.ssp.SystemDescriptionError`, ``ValueError``)
@@ -118,7 +179,10 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
     they are checked before the run (:func:`cosim.system.check_overrides`, and against the
     FMUs' declared types and ranges). With ``cache`` (a folder that outlives the run), the
     system and its FMUs are unpacked there once per process and reused by the next runs of
-    the same system file (:func:`prepared_system`).
+    the same system file (:func:`prepared_system`). ``steps`` (``{instance: step}``, whole
+    fractions of ``step_size``) make the run multi-rate (:class:`cosim.master.Execution`). The
+    energy each power bond's coupling creates is in ``result.info["coupling_energy_error_j"]``
+    (:class:`CouplingEnergy`).
     """
     wall0 = time.perf_counter()
     sc = get_scenario(scenario)
@@ -147,7 +211,9 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
             scenario, controller, "cosim", n + 1)
         ex = Execution(system, fmus, step_size=step_size, coupling=coupling, order=order,
                        parameters=run_parameters(scenario, controller, overrides),
-                       outputs=RECORDED, workdir=fmu_dir, unpacked=unpacked)
+                       outputs=RECORDED, workdir=fmu_dir, unpacked=unpacked, steps=steps)
+        energy = CouplingEnergy()
+        ex.tick_observers.append(energy)
         ex.probe = probe
         Path(workdir).mkdir(parents=True, exist_ok=True)
         (Path(workdir) / "order.json").write_text(json.dumps(ex.order))  # names the probe's index
@@ -180,7 +246,9 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
         result.info.update(coupling=coupling, fmu_call_time_s=ex.fmu_call_time(),
                            fmu_call_time_by_instance_s={n: s.call_time
                                                         for n, s in ex.slaves.items()},
-                           init_passes=ex.init_passes)
+                           init_passes=ex.init_passes,
+                           steps={n: ex.step_of(n) for n in ex.slaves},
+                           coupling_energy_error_j=dict(energy.energy))
         result.finish(wall_time=time.perf_counter() - wall0, error=error)
         return result
     finally:

@@ -18,14 +18,21 @@ until a pass changes no output (an algebraic loop through direct feedthrough is 
 fixed-point iteration; :attr:`Execution.init_passes` says how many passes it took). Then every
 instance leaves Initialization Mode and all connections are transferred once more.
 
-``do_step`` (one communication step ``h``, integer time ``t = t0 + n h``):
+``do_step`` (one communication step ``h``, the macro step, integer time ``t = t0 + n h``):
 
 1. manipulators are called (scenario events: parameter changes, input overrides);
-2. with ``coupling="gauss-seidel"`` each instance, in the coupling order, gets its inputs from
-   the latest outputs (one ``fmi2SetReal``), steps from ``t`` to ``t + h`` and has its outputs
-   read (one ``fmi2GetReal``): it sees the outputs at ``t + h`` of the instances before it.
-   With ``"jacobi"`` every instance gets its inputs first, then all step, then all outputs are
-   read: every instance sees the outputs at ``t``;
+2. the macro step is made of ticks: each instance has its own step ``h / m`` (``m`` a whole
+   number, 1 by default: ``steps``, else the system's step annotation), the ticks are
+   ``h / M`` apart with ``M`` the least common multiple of the ``m``, and an instance steps at
+   the ticks its own step falls on (after libcosim's per-simulator step decimation). At each
+   tick, with ``coupling="gauss-seidel"`` each instance that steps there, in the coupling
+   order, gets its inputs from the latest outputs (one ``fmi2SetReal``), steps and has its
+   outputs read (one ``fmi2GetReal``): it sees the outputs of the instances before it at the
+   tick's end. With ``"jacobi"`` those instances get their inputs first, then all step, then
+   their outputs are read: each sees the outputs at the tick's start. An instance that steps
+   only at the first tick (the 1 kHz controller among faster physics) so samples its inputs at
+   ``t`` and holds its outputs over the macro step; instances stepping at the same faster rate
+   exchange at that rate. Tick observers (``tick_observers``) are called after every tick;
 3. observers are called (recording).
 
 Coupling order: given to :class:`Execution`, else the system's coupling annotation, else
@@ -37,6 +44,7 @@ Failures: a call that returns a status above fmi2Warning, or raises, stops the r
 
 from __future__ import annotations
 
+import math
 import shutil
 import tempfile
 import time as _time
@@ -74,6 +82,25 @@ class Slave:
     #: input index -> value set by a manipulator instead of the connection
     overrides: dict[int, float] = field(default_factory=dict)
     call_time: float = 0.0
+    step: float = 0.0       # the instance's own step (s)
+
+
+def step_ratios(steps: dict[str, float], h: float, instances) -> dict[str, int]:
+    """``{instance: m}``: each instance's step is ``h / m`` (``steps``, else ``h``); a step that
+    is not a whole fraction of ``h``, or an unknown instance, is a ``ValueError`` naming it."""
+    instances = list(instances)
+    unknown = sorted(set(steps) - set(instances))
+    if unknown:
+        raise ValueError(f"steps given for unknown instances {unknown}")
+    ratios = {}
+    for name in instances:
+        step = float(steps.get(name, h))
+        m = h / step if step > 0 and math.isfinite(step) else math.nan
+        if not (math.isfinite(m) and m >= 1.0 - 1e-9 and abs(m - round(m)) <= 1e-9 * max(1.0, m)):
+            raise ValueError(f"the step of {name} must be the communication step {h:g} s "
+                             f"divided by a whole number, got {step!r} s")
+        ratios[name] = int(round(m))
+    return ratios
 
 
 def coupling_order(system: SystemSpec, fmus: dict[str, FmuSpec]) -> list[str]:
@@ -104,6 +131,8 @@ class Execution:
     parameters : extra parameter values ``{instance: {name: value}}`` over the system's
     outputs : extra output variables to read every step ``{instance: [names]}`` (for observers)
     max_init_passes : passes of the initial propagation before it counts as not converging
+    steps : ``{instance: step (s)}``, each a whole fraction ``h / m`` of the communication step
+            (default: the system's step annotation, else ``h``; see the module docstring)
     workdir : folder to unpack the FMUs into (default: a temporary folder, removed at the end)
     unpacked : ``{FMU file: folder}`` of FMUs already unpacked (reused, and the mapping is
                completed with the ones unpacked here)
@@ -115,7 +144,8 @@ class Execution:
                  coupling: str = "gauss-seidel", order: Sequence[str] | None = None,
                  parameters: dict | None = None, outputs: dict | None = None,
                  start_time: float = 0.0, max_init_passes: int = 200,
-                 workdir: str | Path | None = None, unpacked: dict[str, Path] | None = None):
+                 workdir: str | Path | None = None, unpacked: dict[str, Path] | None = None,
+                 steps: dict[str, float] | None = None):
         if coupling not in self.COUPLINGS:
             raise ValueError(f"coupling must be one of {', '.join(self.COUPLINGS)}, "
                              f"got {coupling!r}")
@@ -140,10 +170,14 @@ class Execution:
                 raise ValueError(f"parameter override for unknown instance {inst!r}")
             self.parameters[inst].update(values)
         self.extra_outputs = outputs or {}
+        self.steps, self.ticks = self._schedule({**system.steps, **(steps or {})})
         self.max_init_passes = int(max_init_passes)
         self.slaves: dict[str, Slave] = {}
         self._steps: list[Slave] = []
         self.observers: list[Callable[[Execution], None]] = []
+        #: called after every tick of a macro step with the execution, the tick's start time
+        #: and its length (see the module docstring)
+        self.tick_observers: list[Callable[[Execution, float, float], None]] = []
         self.manipulators: list[Callable[[Execution, float], None]] = []
         self.init_passes = 0
         #: FMU file -> folder it was extracted to; a caller may pass FMUs it has extracted
@@ -205,6 +239,11 @@ class Execution:
             s.in_index = {v: i for i, v in enumerate(ins[name])}
             s.inputs = Transfer([s.spec.variables[v].value_reference for v in ins[name]])
         self._steps = [self.slaves[n] for n in self.order]
+        for s in self._steps:
+            s.step = self.step_of(s.name)
+        #: the instances stepping at each tick, in the coupling order
+        self._at_tick = [[s for s in self._steps if j % (self.ticks // self.steps[s.name]) == 0]
+                         for j in range(self.ticks)]
 
     # ------------------------------------------------------------------ initialisation
     def initialize(self) -> None:
@@ -256,24 +295,47 @@ class Execution:
         for s in self._steps:
             self._call(s, self._put, s)
 
+    def _schedule(self, steps: dict[str, float]) -> tuple[dict[str, int], int]:
+        ratios = step_ratios(steps, self.h, self.system.components)
+        return ratios, math.lcm(*ratios.values()) if ratios else 1
+
+    def step_of(self, instance: str) -> float:
+        """The step of ``instance`` (s)."""
+        return self.h / self.steps[instance]
+
     def do_step(self) -> None:
         """One communication step from ``time`` to ``time + h`` (see the module docstring)."""
         t, h = self.time, self.h
         for m in self.manipulators:
             m(self, t)
-        if self.coupling == "jacobi":
-            for s in self._steps:
-                self._call(s, self._put, s)
-            for s in self._steps:
-                self._call(s, s.fmu.do_step, t, h)
-            for s in self._steps:
-                self._call(s, s.fmu.get_real, s.outputs)
+        ticks = self.ticks
+        if ticks == 1:
+            self._tick(self._steps, t, h)
+            for o in self.tick_observers:
+                o(self, t, h)
         else:
-            for s in self._steps:
-                self._call(s, self._put_step_get, s, t, h)
+            dt = h / ticks
+            for j in range(ticks):
+                tj = self.t0 + (self.n * ticks + j) * dt
+                self._tick(self._at_tick[j], tj, None)
+                for o in self.tick_observers:
+                    o(self, tj, dt)
         self.n += 1
         for o in self.observers:
             o(self)
+
+    def _tick(self, slaves: list[Slave], t: float, h: float | None) -> None:
+        """Step ``slaves`` from ``t``, each by its own step (``h`` when they all share it)."""
+        if self.coupling == "jacobi":
+            for s in slaves:
+                self._call(s, self._put, s)
+            for s in slaves:
+                self._call(s, s.fmu.do_step, t, s.step if h is None else h)
+            for s in slaves:
+                self._call(s, s.fmu.get_real, s.outputs)
+        else:
+            for s in slaves:
+                self._call(s, self._put_step_get, s, t, s.step if h is None else h)
 
     @staticmethod
     def _put(s: Slave) -> None:

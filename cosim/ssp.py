@@ -20,7 +20,9 @@ Annotations this project writes and reads (other tools ignore them):
 
 - ``org.backhoe-cosim.coupling`` on the system: ``<bc:Coupling order="ctrl traj ..."/>``, the
   order in which a Gauss-Seidel master should step the instances (see ``docs/architecture.md``);
-- ``com.opensimulationplatform`` on the default experiment: the fixed step for libcosim.
+- ``com.opensimulationplatform`` on the default experiment: the fixed step for libcosim;
+- ``org.backhoe-cosim.step`` on a component: ``<bc:Step size="0.00025"/>``, its own step, a
+  whole fraction of the communication step, for a multi-rate master (:mod:`cosim.master`).
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ NS = {
     "bc": "https://backhoe-cosim.example.org/SSP/annotations",
 }
 COUPLING_ANNOTATION = "org.backhoe-cosim.coupling"
+STEP_ANNOTATION = "org.backhoe-cosim.step"
 OSP_ANNOTATION = "com.opensimulationplatform"
 DEFAULT_SSD = "SystemStructure.ssd"
 
@@ -137,6 +140,8 @@ class SystemSpec:
     step_size: float | None = None
     #: the parameter set applied by name, or ``None``: each component's first set
     parameter_set: str | None = None
+    #: each component's own step (s) from its ``org.backhoe-cosim.step`` annotation, if any
+    steps: dict[str, float] = field(default_factory=dict)
 
 
 # ---------------------------------------------------------------------- reading
@@ -303,6 +308,7 @@ def _parse_ssd(ssd_file: Path, root_dir: Path) -> SystemSpec:
     _validate(root, ssd_file)
     system = root.find("ssd:System", NS)
     components: dict[str, ComponentSpec] = {}
+    steps: dict[str, float] = {}
     for e in system.findall("ssd:Elements/ssd:Component", NS):
         name, source = e.get("name"), e.get("source")
         src = PurePosixPath(source)
@@ -318,6 +324,10 @@ def _parse_ssd(ssd_file: Path, root_dir: Path) -> SystemSpec:
                 None if typ is None else etree.QName(typ).localname,
                 None if typ is None else typ.get("unit")))
         components[name] = ComponentSpec(name, root_dir / src, {}, tuple(connectors), sets)
+        for ann in e.findall("ssd:Annotations/ssc:Annotation", NS):
+            step = ann.find("bc:Step", NS) if ann.get("type") == STEP_ANNOTATION else None
+            if step is not None:
+                steps[name] = _float(step.get("size"), f"component {name}: step annotation")
     conns = [ConnectionSpec(c.get("startElement"), c.get("startConnector"), c.get("endElement"),
                             c.get("endConnector"))
              for c in system.findall("ssd:Connections/ssd:Connection", NS)]
@@ -335,7 +345,8 @@ def _parse_ssd(ssd_file: Path, root_dir: Path) -> SystemSpec:
         for fixed in de.iterfind("ssd:Annotations/ssc:Annotation/osp:Algorithm/"
                                  "osp:FixedStepAlgorithm", NS):
             step = _float(fixed.get("baseStepSize"), "FixedStepAlgorithm baseStepSize")
-    return SystemSpec(root.get("name"), components, conns, stop, root_dir, order, step)
+    return SystemSpec(root.get("name"), components, conns, stop, root_dir, order, step,
+                      steps=steps)
 
 
 def read_system(path: str | Path, workdir: str | Path | None = None,
@@ -585,7 +596,7 @@ def _parameter(params: Element, pname: str, value) -> None:
 def write_ssd(name: str, instances: list[InstanceSpec], connections: list[ConnectionSpec],
               fmu_paths: dict[str, Path], parameter_sets: dict[str, dict[str, dict]] | None = None,
               order: tuple[str, ...] = (), stop_time: float | None = None,
-              step_size: float | None = None) -> bytes:
+              step_size: float | None = None, steps: dict[str, float] | None = None) -> bytes:
     """``SystemStructure.ssd`` text: instances (FMU ``resources/<type>.fmu``), their connectors,
     the connections, the units, the annotations of this module and the parameter sets.
 
@@ -633,6 +644,10 @@ def write_ssd(name: str, instances: list[InstanceSpec], connections: list[Connec
                 params = SubElement(pset, _q("ssv", "Parameters"))
                 for pname, value in values.items():
                     _parameter(params, pname, value)
+        if inst.name in (steps or {}):     # after the bindings, as the schema orders them
+            anns = SubElement(comp, _q("ssd", "Annotations"))
+            ann = SubElement(anns, _q("ssc", "Annotation"), {"type": STEP_ANNOTATION})
+            SubElement(ann, _q("bc", "Step"), {"size": repr(float(steps[inst.name]))})
     cons = SubElement(system, _q("ssd", "Connections"))
     for c in connections:
         SubElement(cons, _q("ssd", "Connection"), {

@@ -26,6 +26,8 @@ the trajectory before the controller by 0.049 mm on abrupt/VFF-PI-HP (0.0025 mm 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from components.errors import ParameterError
 from components.experiments import DEFAULT_LAW, DEFAULT_SCENARIO, get_scenario
 from components.parameters.names import CYLINDERS, LAW_NAMES, SCENARIO_NAMES
@@ -72,6 +74,10 @@ flows, the forces on the arm; all but the chain's weight on the tool, ``docs/fmu
 tools.md``)."""
 GROUPS = {"drives": CYLINDERS}
 """Names that stand for several instances in settings (``drives.k_a_scale=0.77``)."""
+PHYSICS = (*CYLINDERS, "hpu", "load", "arm")
+"""The continuous instances: those that may step faster than the 1 kHz controller."""
+STEP_GROUPS = {**GROUPS, "physics": PHYSICS}
+"""Names that stand for several instances in ``--step`` (``physics=0.00025``)."""
 RUN_PARAMETERS = {"load": ("kind",), "traj": ("profile",), "ctrl": ("law", "scenario")}
 """Parameters that the run itself sets (scenario, controller): not settings."""
 SETTINGS: dict[str, dict[str, Setting]] = {
@@ -208,6 +214,41 @@ def parameter_sets(runs_: list[tuple[str, str]], overrides: dict | None = None
     return {variant_name(s, c): run_parameters(s, c, overrides) for s, c in runs_}
 
 
+@dataclass(frozen=True)
+class Bond:
+    """A power bond between two instances: one side's effort output with the flow it is given,
+    the other side's effort input with its flow (or position) output.
+
+    Over a step of length ``h`` the first side exchanges ``W_a = E_a F_a h`` with ``E_a`` its
+    effort output over the step (``effort_mean``: the mean, else the trapezoid of its values at
+    the step's start and end) and ``F_a`` its flow input, held; the second side
+    ``W_b = E_b F_b h`` with ``E_b`` its effort input, held, and ``F_b h`` its flow over the
+    step (``position``: the change of its position output, else its mean flow output times
+    ``h``). With step-sampled coupling the two differ; ``W_b - W_a`` summed over the run is the
+    energy the coupling creates (:class:`cosim.engine.CouplingEnergy`).
+    """
+
+    effort_out: str
+    flow_in: str
+    effort_in: str
+    flow_out: str
+    effort_mean: bool
+    position: bool
+
+
+BONDS: dict[str, Bond] = {
+    **{f"{d}.mechanical": Bond(f"{d}.f_mean", f"{d}.v", f"arm.f_{d}", f"arm.x_{d}", True, True)
+       for d in CYLINDERS},
+    **{f"{d}.hydraulic": Bond("hpu.p_s", f"hpu.q_{d}", f"{d}.p_s", f"{d}.q_s", False, False)
+       for d in CYLINDERS},
+    "load.x": Bond("load.f_mean_x", "load.tool_vx", "arm.f_tool_x", "arm.tool_x", True, True),
+    "load.y": Bond("load.f_mean_y", "load.tool_vy", "arm.f_tool_y", "arm.tool_y", True, True),
+}
+"""The power bonds of the system: each drive with the arm (its mean force, the stroke velocity
+and stroke) and with the power unit (the supply pressure, the drive's mean supply flow), and
+the load with the arm in x and y (its mean force, the tool velocity and position)."""
+
+
 def connections() -> list[ConnectionSpec]:
     """Every connection of the system (output -> input)."""
     c = ConnectionSpec.of
@@ -236,7 +277,8 @@ def runs() -> list[tuple[str, str]]:
     return [(s, c) for s in SCENARIO_NAMES for c in LAW_NAMES]
 
 
-__all__ = ["COUPLING_ORDER", "DEFAULT_RUN", "FMU_TYPES", "GROUPS", "INSTANCES", "POSTURE",
-           "RECORDED", "SETTINGS", "STEP_SIZE", "SYSTEM_NAME", "builder_args", "check_overrides",
-           "connections", "expand_groups", "instances", "parameter_sets", "run_parameters",
-           "runs", "variant_name"]
+__all__ = ["BONDS", "COUPLING_ORDER", "DEFAULT_RUN", "FMU_TYPES", "GROUPS", "INSTANCES",
+           "PHYSICS", "POSTURE", "RECORDED", "SETTINGS", "STEP_GROUPS", "STEP_SIZE",
+           "SYSTEM_NAME", "Bond", "builder_args", "check_overrides", "connections",
+           "expand_groups", "instances", "parameter_sets", "run_parameters", "runs",
+           "variant_name"]

@@ -141,3 +141,25 @@ def test_reference_agreement_short(built):
     assert co.metrics().rms == pytest.approx(ref.metrics().rms, rel=0.05)
 
 
+
+
+def test_multi_rate_physics_and_the_energy_the_couplings_create(built):
+    """The drives, power unit, load and arm at 1/4 ms under the 1 kHz controller: the energy
+    each power bond's coupling creates is reported per bond, and it falls with the step."""
+    from cosim.system import BONDS, PHYSICS
+
+    runs = {}
+    for h in (1e-3, 2.5e-4):
+        res = run_cosim("abrupt", "p", duration=2.0, ssp=built["ssp"],
+                        steps={n: h for n in PHYSICS})
+        assert res.error is None
+        assert res.info["steps"]["ctrl"] == 1e-3 and res.info["steps"]["arm"] == h
+        energy = res.info["coupling_energy_error_j"]
+        assert set(energy) == set(BONDS) and all(math.isfinite(v) for v in energy.values())
+        runs[h] = (res, energy)
+    coarse, fine = runs[1e-3][1], runs[2.5e-4][1]
+    assert abs(coarse["dipper.mechanical"]) > 0.1
+    assert abs(fine["dipper.mechanical"]) < abs(coarse["dipper.mechanical"]) / 2.5
+    assert abs(fine["dipper.hydraulic"]) < abs(coarse["dipper.hydraulic"]) / 2.5
+    # the controller still samples every 1 ms: one row per ms either way
+    assert runs[2.5e-4][0].n == runs[1e-3][0].n == 2001

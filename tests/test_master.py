@@ -193,3 +193,73 @@ def test_observers_see_every_step_and_manipulators_act_before_it(element):
     assert slope[98] == pytest.approx(1.0) and slope[100] == pytest.approx(3.0)
     assert slope[150] == pytest.approx(1.0)
     assert seen[-1][1] == pytest.approx(2.0 + 0.5 * 2.0)   # 2 s at 1, plus 0.5 s at +2
+
+
+# ---------------------------------------------------------------- multi-rate
+def test_fast_instances_exchange_at_their_own_step(element):
+    """i1 and i2 step at H/4 and exchange every H/4 (Gauss-Seidel): the chain's solution at the
+    fast step, while the source (at H) is sampled as before."""
+    spec, fmus = chain(element)
+    n, m = 60, 4
+    ex, out = run(spec, fmus, n, steps={"i1": H / m, "i2": H / m})
+    assert ex.ticks == m and ex.time == ex.t0 + n * H
+    h = H / m
+    x1 = x2 = 0.0
+    for _ in range(n * m):
+        x1 += 1.0 * h
+        x2 += x1 * h
+    assert out["i1"]["y"] == pytest.approx(x1, rel=1e-13)
+    assert out["i2"]["y"] == pytest.approx(x2, rel=1e-13)
+    assert x2 == pytest.approx(h * h * (n * m) * (n * m + 1) / 2, rel=1e-12)
+
+
+@pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])
+def test_a_slow_controller_samples_a_fast_plant_once_per_step(element, coupling):
+    """The controller (y = -k x, at H) and the plant x' = a x + u (at H/8): the controller
+    samples x once per H and its command is held. Gauss-Seidel: the single-rate sampled-data
+    solution, whatever the plant's step. Jacobi: the plant's first tick uses the previous
+    command, its other seven the new one (it sees every output as it was at the start of its
+    tick, as in libcosim). The plant steps at t0 + j H/8."""
+    k, a = 8.0, -3.0
+    ctrl, plant = element(c=0.0, d=-k), element(a=a, b=1.0, x0=1.0)
+    spec, fmus = system({"ctrl": (ctrl, {}), "plant": (plant, {})},
+                        [("plant.y", "ctrl.u"), ("ctrl.y", "plant.u")], ("ctrl", "plant"))
+    times = []
+    n = 120
+    ex, out = run(spec, fmus, n, coupling=coupling, steps={"plant": H / 8})
+    def zoh(x, u, h):
+        return math.exp(a * h) * x + (math.exp(a * h) - 1.0) / a * u
+
+    x, u_held = 1.0, -k * 1.0      # Jacobi: the command computed in Initialization Mode
+    for _ in range(n):
+        if coupling == "gauss-seidel":
+            x = zoh(x, -k * x, H)
+        else:
+            u_new = -k * x
+            x = zoh(x, u_held, H / 8)
+            for _ in range(7):
+                x = zoh(x, u_new, H / 8)
+            u_held = u_new
+    assert out["plant"]["x"] == pytest.approx(x, rel=1e-11, abs=1e-15)
+    ex2 = Execution(spec, fmus, step_size=H, steps={"plant": H / 8})
+    ex2.tick_observers.append(lambda e, t, dt: times.append((t, dt)))
+    ex2.setup()
+    ex2.initialize()
+    ex2.do_step()
+    ex2.do_step()
+    ex2.terminate()
+    assert [t for t, _ in times] == pytest.approx([j * H / 8 for j in range(16)], abs=1e-15)
+    assert {dt for _, dt in times} == {H / 8}
+
+
+def test_steps_that_do_not_divide_the_communication_step_are_named(element):
+    spec, fmus = chain(element)
+    with pytest.raises(ValueError, match="the step of i1 must be the communication step 0.01 s "
+                                         "divided by a whole number, got 0.003 s"):
+        Execution(spec, fmus, step_size=H, steps={"i1": 0.003})
+    with pytest.raises(ValueError, match="divided by a whole number, got 0.02 s"):
+        Execution(spec, fmus, step_size=H, steps={"i1": 0.02})
+    with pytest.raises(ValueError, match="unknown instances \\['nope'\\]"):
+        Execution(spec, fmus, step_size=H, steps={"nope": H})
+    ex = Execution(spec, fmus, step_size=H, steps={"i1": H / 2, "i2": H / 3})
+    assert ex.ticks == 6 and ex.step_of("src") == H and ex.step_of("i2") == H / 3
