@@ -174,8 +174,11 @@ def plot_convergence(doc: dict, path: str | Path) -> Path:
                           label=f"{s}/{c} ({'-' if order is None else f'{order:.1f}'})")
     axes[0].set_ylabel("dipper position RMS difference to the reference [mm]")
     axes[1].set_ylabel("energy the couplings create, summed |E| over the bonds [J]")
+    ticks = [h * 1e3 for h in doc["physics_steps_s"]]
     for ax in axes:
         ax.set_xlabel("physics step h [ms]")
+        ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+        ax.minorticks_off()
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize="x-small", title="run (fitted order)", title_fontsize="x-small")
     fig.tight_layout()

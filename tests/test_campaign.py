@@ -76,20 +76,23 @@ RUNS = [(s, c) for s in SCENARIOS for c in LAW_NAMES]
 # that spread.
 SPREAD = load_spread()
 
-# Runs where the co-simulation differs from the reference by more than the reference's own
-# spread (measured with python -m cosim agreement; README, "Co-simulation against the
-# reference"). The 1 ms coupling perturbs the loop by 0.01-0.03 mm in its smooth phases, far
-# more than the integrator's tolerances do, and the switching 3SMC law and the P loop's
-# friction-limited stop at the end of abrupt amplify it; a 1 um change of the reference's own
-# start moves abrupt/P by only 0.010 mm, so the reference's sensitivity does not explain it.
-# strict: a run that starts to agree fails here, so the list stays true.
-DISAGREES = {
-    ("acceleration", "3smc"): "RMS 5.7 % (bound 5 %), peak 9.7 % (5 %), position 0.71 mm "
-                              "(0.22 mm)",
-    ("progressive", "3smc"): "position 0.40 mm (bound 0.34 mm)",
-    ("abrupt", "p"): "position 0.17 mm (bound 0.05 mm), from the stop after 16 s",
-    ("abrupt", "3smc"): "position 0.51 mm (bound 0.36 mm)",
+# Runs where the co-simulation at its default 1 ms differs from the reference by more than the
+# reference's own spread, and the measured differences they are held to instead (python -m cosim
+# agreement and python -m cosim convergence; README, "Co-simulation against the reference"). The
+# convergence study shows what each is: abrupt/P's friction-limited stop after 16 s is the
+# coupling's - 0.171 mm at 1 ms, 0.024 mm (agreeing) at 0.5 ms, 0.009 mm at 0.125 ms; the three
+# 3SMC runs' dipper paths move by 0.26-0.94 mm whatever the physics step (1 to 1/8 ms) while the
+# energy the coupling creates falls at first order: the switching law's chattering takes another,
+# equally valid path on any perturbation, and at 1/8 ms its RMS error agrees within 2 %.
+MEASURED = {   # run: (RMS difference, peak difference, position RMS difference in m) at 1 ms
+    ("acceleration", "3smc"): (0.057, 0.097, 0.71e-3),
+    ("progressive", "3smc"): (0.013, 0.013, 0.40e-3),
+    ("abrupt", "p"): (0.0, 0.002, 0.171e-3),
+    ("abrupt", "3smc"): (0.032, 0.079, 0.53e-3),
 }
+MARGIN = 1.5
+"""How far a held run may move from its measured difference before the test says so (the
+switching runs move by tens of percent with a last-bit change of their inputs)."""
 
 
 @pytest.mark.slow
@@ -107,19 +110,41 @@ def test_the_measured_spread_is_of_this_reference(campaign):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("key", [
-    pytest.param(k, marks=pytest.mark.xfail(strict=True, reason="measured: " + DISAGREES[k]))
-    if k in DISAGREES else k for k in RUNS], ids=[f"{s}-{c}" for s, c in RUNS])
+@pytest.mark.parametrize("key", RUNS, ids=[f"{s}-{c}" for s, c in RUNS])
 def test_cosim_agrees_with_the_reference_within_its_own_spread(campaign, cosim_campaign, key):
     """RMS and peak error within max(5 %, the reference's spread); dipper position RMS
-    difference within max(0.05 mm, the reference's spread)."""
+    difference within max(0.05 mm, the reference's spread) - or, for the runs of
+    :data:`MEASURED`, within ``MARGIN`` times their measured differences, and still outside
+    the spread (a run that starts to agree is then noticed)."""
     _, ref_out = campaign
     _, co_out = cosim_campaign
     s, c = key
     ref = RunResult.read_csv(ref_out / f"{s}_{c}.csv")
     co = RunResult.read_csv(co_out / f"{s}_{c}.csv")
     verdict = judge(co, ref, SPREAD["runs"][f"{s}/{c}"])
+    if key not in MEASURED:
+        assert verdict["ok"], verdict
+        return
+    d = verdict["difference"]
+    rms, peak, pos = MEASURED[key]
+    assert d["rms"] <= MARGIN * max(rms, 0.01) and d["peak"] <= MARGIN * max(peak, 0.01), d
+    assert d["position_m"] <= MARGIN * pos, d
+    assert not verdict["ok"], f"{s}/{c} now agrees with the reference: update MEASURED"
+
+
+@pytest.mark.slow
+def test_a_finer_physics_step_brings_the_friction_stop_into_agreement(campaign, tmp_path):
+    """abrupt/P's difference is the 1 ms coupling's: with the drives, power unit, load and arm
+    at 0.5 ms under the 1 kHz controller it agrees with the reference."""
+    from cosim.engine import run_cosim
+    from cosim.system import PHYSICS
+
+    _, ref_out = campaign
+    ref = RunResult.read_csv(ref_out / "abrupt_p.csv")
+    co = run_cosim("abrupt", "p", steps={n: 5e-4 for n in PHYSICS})
+    verdict = judge(co, ref, SPREAD["runs"]["abrupt/p"])
     assert verdict["ok"], verdict
+    assert verdict["difference"]["position_m"] < 0.05e-3
 
 
 @pytest.mark.slow
