@@ -103,3 +103,25 @@ def test_a_bad_value_in_any_set_is_named_with_its_set(built, tmp_path):
         check_system(system)
     assert "arm.x0_boom = 7.0 m: outside the declared range" in str(info.value)
     assert "(set 'abrupt_3smc')" in str(info.value)
+
+
+def test_a_component_step_annotation_is_written_read_and_used(built, tmp_path):
+    """``org.backhoe-cosim.step`` on a component: valid SSP (the schema check of read_system),
+    read back into ``SystemSpec.steps`` and stepped at by the master."""
+    import shutil
+
+    from cosim.master import Execution
+    from cosim.ssp import write_ssd
+    from cosim.system import COUPLING_ORDER, connections, instances
+
+    folder = tmp_path / "system"
+    shutil.copytree(built.folder, folder)
+    fmu_paths = {i.fmu_type: folder / "resources" / f"{i.fmu_type}.fmu" for i in instances()}
+    steps = {"arm": 2.5e-4, "dipper": 2.5e-4}
+    (folder / "multi.ssd").write_bytes(write_ssd(
+        "BackhoeSystem", instances(), connections(), fmu_paths, order=COUPLING_ORDER,
+        steps=steps))
+    system = read_system(folder, variant="multi")
+    assert system.steps == steps
+    ex = Execution(system, check_system(system))
+    assert ex.ticks == 4 and ex.step_of("arm") == 2.5e-4 and ex.step_of("boom") == 1e-3
