@@ -286,7 +286,8 @@ def main(argv=None) -> int:
                     help=f"output folder (default: {default_build_dir()})")
     ap.add_argument("--force", action="store_true", help="rebuild everything")
     ap.add_argument("--interface-table", action="store_true",
-                    help="print the Markdown interface table of the FMUs (for the README)")
+                    help="print the Markdown interface table of the FMUs "
+                         "(for docs/fmu-interface.md)")
     args = ap.parse_args(argv)
     try:
         built = build_all(args.out, force=args.force, quiet=args.interface_table)
