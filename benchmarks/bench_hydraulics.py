@@ -44,7 +44,7 @@ def bench_power_unit(compiled: bool) -> float:
 
 
 def main() -> None:
-    modes = (False, True) if native.library() is not None else (False,)
+    modes = (False, True) if native.compiled("hydraulics") is not None else (False,)
     print(native.status())
     print(f"{'us per 1 ms step':<26}" + "".join(f"{'compiled' if m else 'Python':>10}"
                                                 for m in modes))

@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from components.loads import ChainLoad, PalletLoad  # noqa: E402
 from components.mechanics import Arm, arm_model, arm_rhs, gravity_cylinder_forces  # noqa: E402
-from components.native import library as native_library  # noqa: E402
+from components.native import compiled as native_compiled  # noqa: E402
 from components.native import status as native_status  # noqa: E402
 from components.parameters.mechanics import ArmParams  # noqa: E402
 
@@ -68,7 +68,7 @@ def main() -> None:
             load.force(3.0, 1.0, 0.0, 0.05)
 
     print(f"python {sys.version.split()[0]}; {native_status()}")
-    for native in (False, True) if native_library() is not None else (False,):
+    for native in (False, True) if native_compiled("mechanics") is not None else (False,):
         what = "compiled" if native else "Python"
         print(f"Arm.step (1 ms, checked), {what:<8}: "
               f"{_best_of(lambda n, m=native: arm_steps(n, m), 3000):7.1f} us/step")

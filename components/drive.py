@@ -41,11 +41,12 @@ Leakage across the piston is treated explicitly (its time constant is tens of se
 Pressures are finally limited to ``[p_floor, p_ceiling]``; any volume removed by that hard limit
 is booked as relief flow, so the balance still closes.
 
-The sub-step loop also exists as a line-by-line C transcription (``bh_drive_step`` in
-``components/kernels.c``, :mod:`components.native`), used when available: the same results to
-the last bit, about a third of the time per step.
+The sub-step loop is :func:`components.kernels.hydraulics.drive_step`; compiled from the same
+file (:mod:`components.native`) when available: the same results to the last bit, about a
+twelfth of the time per step.
 
-The continuous right-hand side :meth:`ValveCylinder.derivatives` describes the same physics for the
+The continuous right-hand side :meth:`ValveCylinder.derivatives`
+(:func:`components.kernels.hydraulics.drive_rates`) describes the same physics for the
 monolithic reference simulation, which integrates it with a tight implicit solver and applies
 the delays to its zero-order-hold command record.
 """
@@ -60,16 +61,13 @@ import numpy as np
 
 from . import native as _native
 from .errors import InputRangeError, finite
-from .fluid import BulkModulus
+from .fluid import BulkModulus, fluid_constants
 from .parameters.hydraulics import DriveParams, drive_params
-from .valve import (
-    OrificeModel,
-    discretise,
-    opening,
-    signed_sqrt,
-    signed_sqrt_slope,
-    spool_state_space,
-)
+from .valve import OrificeModel, discretise, opening, spool_state_space
+
+#: the exceptions the interpreted kernels raise where the compiled ones produce a non-finite
+#: number (a division by zero, an overflow)
+KERNEL_FAILURES = (ValueError, ZeroDivisionError, OverflowError)
 
 _FMAX = sys.float_info.max
 _FMIN = -_FMAX
@@ -152,26 +150,36 @@ class ValveCylinder:
         self.q_t = 0.0
         self.x_v = 0.0
         self.compressed_volume_change = 0.0  # bookkeeping of the last step (m^3)
-        self._lib = _native.select(native)
-        if self._lib is not None:
-            self._cpar = self._lib.block(self._block())
-            self._plan_h = None   # the step size of _plan: (n, hs, Ad, Bd) of the sub-steps
+        self._kernel = _native.kernels("hydraulics", native)
+        self._const = self.constants_for(self._kernel)
+        self._plan_h = None   # the step size of _plan, the SpoolStep of its sub-steps
 
     @property
     def native(self) -> bool:
         """Whether this drive steps with the compiled kernel."""
-        return self._lib is not None
+        return _native.is_compiled(self._kernel)
 
-    def _block(self) -> list[float]:
-        """The parameter block of ``bh_drive_step`` / ``bh_drive_derivatives`` (kernels.c)."""
-        a = [0.0] * 9
-        for i, row in enumerate(self._a_rows):
-            a[3 * i:3 * i + len(row)] = row
-        bv = list(self._b_vec) + [0.0] * (3 - len(self._b_vec))
-        return [self._ka, self._kb, self._ptr, self._db, self.area_a, self.area_b, self._cl,
-                self._g, self._prel, self._pac, self._pmin, self._pmax, self._va0, self._vb0,
-                self._vmin, *self._beta.constants(),
-                1.0 if self.n_spool == 3 else 0.0, float(self._ix), *a, *bv]
+    @property
+    def kernel(self):
+        """The kernel module this drive computes with (:mod:`components.kernels.hydraulics`,
+        in the Python or the compiled form)."""
+        return self._kernel
+
+    @property
+    def constants(self):
+        """The drive's :class:`~components.kernels.hydraulics.DriveConstants` for
+        :attr:`kernel`."""
+        return self._const
+
+    def constants_for(self, kernel):
+        """The drive's :class:`~components.kernels.hydraulics.DriveConstants`, a record of the
+        kernel module ``kernel``: the only place they are made. The spool's matrices are laid
+        out 3x3 (:func:`_square`)."""
+        return kernel.DriveConstants(
+            self._ka, self._kb, self._ptr, self._db, self.area_a, self.area_b, self._cl,
+            self._g, self._prel, self._pac, self._pmin, self._pmax, self._va0, self._vb0,
+            self._vmin, fluid_constants(self.params.fluid, kernel), self.n_spool == 3,
+            self._ix, *_square(self._a_rows, self._b_vec))
 
     @property
     def bulk_modulus(self) -> BulkModulus:
@@ -291,11 +299,12 @@ class ValveCylinder:
         self._step(min(max(u, -100.0), 100.0), p_s, x, v, h)
 
     def _disc_for(self, hs: float):
+        """The spool's zero-order hold over ``hs``: ``(Ad, Bd)`` in the 3x3 layout."""
         key = round(hs, 15)
         d = self._disc.get(key)
         if d is None:
             ad, bd = discretise(self._a, self._b, hs)
-            d = (tuple(ad.ravel().tolist()), tuple(bd.tolist()))
+            d = _square(ad.tolist(), bd.tolist())
             self._disc[key] = d
         return d
 
@@ -321,103 +330,31 @@ class ValveCylinder:
         return [first] + [self._delayed(t0 + k * hs) for k in range(1, n)]
 
     def _step(self, u: float, p_s: float, x: float, v: float, h: float) -> None:
-        if self._lib is not None:
-            self._step_native(u, p_s, x, v, h)
-            return
-        n = max(1, math.ceil(h / self.h_max - 1e-9))
-        hs = h / n
-        ad, bd = self._disc_for(hs)
+        """The sub-steps of :func:`components.kernels.hydraulics.drive_step`."""
+        kernel = self._kernel
+        if h != self._plan_h:
+            n = max(1, math.ceil(h / self.h_max - 1e-9))
+            hs = h / n
+            self._plan = kernel.SpoolStep(n, hs, *self._disc_for(hs))
+            self._plan_h = h
+        plan = self._plan
         t0 = self.time
-        delayed = self.delay > 0.0
-        if delayed:
+        if self.delay > 0.0:
             self._hist.append((t0, u))
+            u = self._delayed_commands(t0, plan.hs, plan.n)
+        us = None
+        if isinstance(u, list):
+            u, us = 0.0, u
         s = self.spool
-        ix = self._ix
-        three = self.n_spool == 3
-        ka, kb, ptr, db = self._ka, self._kb, self._ptr, self._db
-        aa, ab, cl, g = self.area_a, self.area_b, self._cl, self._g
-        prel, pac, pmin, pmax = self._prel, self._pac, self._pmin, self._pmax
-        va0, vb0, vmin = self._va0, self._vb0, self._vmin
-        beta = self._beta
-        p_a, p_b = self.p_a, self.p_b
-        vol_s = vol_t = vol_c = 0.0
-        impulse = 0.0
-        f_old = p_a * aa - p_b * ab
-        for k in range(n):
-            uk = self._delayed(t0 + k * hs) if delayed else u
-            xv_old = s[ix]
-            if three:
-                s0, s1, s2 = s
-                s = [ad[0] * s0 + ad[1] * s1 + ad[2] * s2 + bd[0] * uk,
-                     ad[3] * s0 + ad[4] * s1 + ad[5] * s2 + bd[1] * uk,
-                     ad[6] * s0 + ad[7] * s1 + ad[8] * s2 + bd[2] * uk]
-            else:
-                s0, s1 = s
-                s = [ad[0] * s0 + ad[1] * s1 + bd[0] * uk, ad[2] * s0 + ad[3] * s1 + bd[1] * uk]
-            o = opening(0.5 * (xv_old + s[ix]), db)
-            xm = x + v * (k + 0.5) * hs
-            va = va0 + aa * xm
-            vb = vb0 - ab * xm
-            if va < vmin:
-                va = vmin
-            if vb < vmin:
-                vb = vmin
-            # port flows and their slopes with respect to the own chamber pressure
-            if o >= 0.0:
-                qa = ka * o * signed_sqrt(p_s - p_a, ptr)
-                da = -ka * o * signed_sqrt_slope(p_s - p_a, ptr)
-                qb = -kb * o * signed_sqrt(p_b, ptr)
-                db_ = -kb * o * signed_sqrt_slope(p_b, ptr)
-            else:
-                qa = ka * o * signed_sqrt(p_a, ptr)
-                da = ka * o * signed_sqrt_slope(p_a, ptr)
-                qb = -kb * o * signed_sqrt(p_s - p_b, ptr)
-                db_ = kb * o * signed_sqrt_slope(p_s - p_b, ptr)
-            # relief (to tank) and anti-cavitation (from tank) valves
-            ra = rb = 0.0
-            ga = gb = 0.0
-            if p_a > prel:
-                ra, ga = -g * (p_a - prel), -g
-            elif p_a < pac:
-                ra, ga = g * (pac - p_a), -g
-            if p_b > prel:
-                rb, gb = -g * (p_b - prel), -g
-            elif p_b < pac:
-                rb, gb = g * (pac - p_b), -g
-            leak = cl * (p_b - p_a)
-            ca = hs * beta(p_a) / va
-            cb = hs * beta(p_b) / vb
-            dpa = ca * (qa + ra + leak - aa * v) / (1.0 - ca * (da + ga))
-            dpb = cb * (qb + rb - leak + ab * v) / (1.0 - cb * (db_ + gb))
-            qa += da * dpa
-            qb += db_ * dpb
-            ra += ga * dpa
-            rb += gb * dpb
-            pa_new = p_a + dpa
-            pb_new = p_b + dpb
-            # hard limits: book the clipped compressed volume as relief flow
-            if pa_new > pmax or pa_new < pmin:
-                lim = pmax if pa_new > pmax else pmin
-                ra += (lim - pa_new) / ca
-                pa_new = lim
-            if pb_new > pmax or pb_new < pmin:
-                lim = pmax if pb_new > pmax else pmin
-                rb += (lim - pb_new) / cb
-                pb_new = lim
-            vol_c += hs * ((pa_new - p_a) / ca + (pb_new - p_b) / cb)
-            if o >= 0.0:
-                vol_s += hs * qa
-                vol_t -= hs * qb
-            else:
-                vol_s += hs * qb
-                vol_t -= hs * qa
-            vol_t -= hs * (ra + rb)
-            f_new = pa_new * aa - pb_new * ab
-            impulse += 0.5 * hs * (f_old + f_new)
-            f_old = f_new
-            p_a, p_b = pa_new, pb_new
-        if not (_FMIN <= p_a <= _FMAX and _FMIN <= p_b <= _FMAX
-                and all(_FMIN <= a <= _FMAX for a in s)):
+        try:
+            (bad, vol_s, vol_t, vol_c, impulse, s0, s1, s2, p_a, p_b) = kernel.drive_step(
+                self._const, plan, s[0], s[1], s[2] if self.n_spool == 3 else 0.0,
+                self.p_a, self.p_b, u, us, p_s, x, v)
+        except KERNEL_FAILURES as exc:
+            raise FloatingPointError(f"drive {self.name}: step failed ({exc}); not taken") \
+                from None
+        s = [s0, s1, s2] if self.n_spool == 3 else [s0, s1]
+        if bad:
             self._refuse(p_a, p_b, s)
         self._finish(s, p_a, p_b, t0 + h, h, vol_s, vol_t, vol_c, impulse)
 
@@ -436,30 +373,6 @@ class ValveCylinder:
         self.q_s = vol_s / h
         self.q_t = vol_t / h
         self.compressed_volume_change = vol_c
-
-    def _step_native(self, u: float, p_s: float, x: float, v: float, h: float) -> None:
-        """:meth:`_step` in ``bh_drive_step`` (kernels.c): the same operations in C."""
-        if h != self._plan_h:
-            n = max(1, math.ceil(h / self.h_max - 1e-9))
-            hs = h / n
-            ad, bd = self._disc_for(hs)
-            self._plan = (n, hs, self._lib.block(ad), self._lib.block(bd + (0.0,)))
-            self._plan_h = h
-        n, hs, ad, bd = self._plan
-        t0 = self.time
-        if self.delay > 0.0:
-            self._hist.append((t0, u))
-            uk = self._delayed_commands(t0, hs, n)
-        else:
-            uk = u
-        s = self.spool
-        (bad, vol_s, vol_t, vol_c, impulse, s0, s1, s2, p_a, p_b) = self._lib.drive_step(
-            self._cpar, ad, bd, s[0], s[1], s[2] if self.n_spool == 3 else 0.0,
-            self.p_a, self.p_b, uk, n, hs, p_s, x, v)
-        s = [s0, s1, s2] if self.n_spool == 3 else [s0, s1]
-        if bad:
-            self._refuse(p_a, p_b, s)
-        self._finish(s, p_a, p_b, t0 + h, h, vol_s, vol_t, vol_c, impulse)
 
     # ------------------------------------------------------------------ continuous form
     @property
@@ -480,30 +393,20 @@ class ValveCylinder:
         return self.derivatives_and_outputs(y, u_delayed, p_s, x, v)[0]
 
     def derivatives_and_outputs(self, y, u_delayed: float, p_s: float, x: float, v: float):
-        """``(dy, force, q_s)``: :meth:`derivatives` plus the force and the supply flow."""
-        ns = self.n_spool
-        ar, bv = self._a_rows, self._b_vec
-        if ns == 3:
-            s0, s1, s2 = y[0], y[1], y[2]
-            ds = [ar[i][0] * s0 + ar[i][1] * s1 + ar[i][2] * s2 + bv[i] * u_delayed
-                  for i in range(3)]
+        """``(dy, force, q_s)``: :meth:`derivatives` plus the force and the supply flow
+        (:func:`components.kernels.hydraulics.drive_rates`)."""
+        n = self.n_states
+        if self.native:   # typed buffers
+            y = np.ascontiguousarray(y, dtype=float)
+            dy = np.empty(n)
         else:
-            s0, s1 = y[0], y[1]
-            ds = [ar[i][0] * s0 + ar[i][1] * s1 + bv[i] * u_delayed for i in range(2)]
-        p_a, p_b = y[ns], y[ns + 1]
-        o = opening(y[self._ix], self._db)
-        qa, qb = self.orifice.flows(o, p_s, p_a, p_b)
-        g = self._g
-        ra = -g * (p_a - self._prel) if p_a > self._prel else (
-            g * (self._pac - p_a) if p_a < self._pac else 0.0)
-        rb = -g * (p_b - self._prel) if p_b > self._prel else (
-            g * (self._pac - p_b) if p_b < self._pac else 0.0)
-        va = max(self._va0 + self.area_a * x, self._vmin)
-        vb = max(self._vb0 - self.area_b * x, self._vmin)
-        leak = self._cl * (p_b - p_a)
-        ds.append(self._beta(p_a) / va * (qa + ra + leak - self.area_a * v))
-        ds.append(self._beta(p_b) / vb * (qb + rb - leak + self.area_b * v))
-        return ds, p_a * self.area_a - p_b * self.area_b, (qa if o >= 0.0 else qb)
+            y = [float(a) for a in y]
+            dy = [0.0] * n
+        if len(y) != n:
+            raise InputRangeError(f"drive {self.name}: state must have {n} values, "
+                                  f"got {len(y)}")
+        force, q_s = self._kernel.drive_rates(self._const, y, 0, u_delayed, p_s, x, v, dy)
+        return list(dy) if self.native else dy, force, q_s
 
     def outputs_from_state(self, y, p_s: float) -> tuple[float, float, float]:
         """``(force, q_s, x_v)`` for a continuous state ``y`` at supply pressure ``p_s``."""
@@ -513,3 +416,16 @@ class ValveCylinder:
         o = opening(x_v, self._db)
         return (p_a * self.area_a - p_b * self.area_b,
                 self.orifice.supply_flow(o, p_s, p_a, p_b), x_v)
+
+
+def _square(a_rows, b_vec) -> tuple[list[float], list[float]]:
+    """A spool's ``A`` (2x2 or 3x3 rows) and ``B`` in the kernels' 3x3 layout (row major,
+    zero padded): ``(a[9], b[3])``."""
+    a = [0.0] * 9
+    for i, row in enumerate(a_rows):
+        for j, value in enumerate(row):
+            a[3 * i + j] = float(value)
+    b = [0.0] * 3
+    for i, value in enumerate(b_vec):
+        b[i] = float(value)
+    return a, b

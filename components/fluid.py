@@ -12,42 +12,38 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InputRangeError
+from .kernels import hydraulics as _h
 from .parameters.hydraulics import FluidParams
 
 
-class BulkModulus:
-    """Fast scalar evaluator of the effective bulk modulus for one fluid parameter set.
+def fluid_constants(fluid: FluidParams, kernel=_h):
+    """The kernels' :class:`~components.kernels.hydraulics.FluidConstants` of ``fluid``, a
+    record of the kernel module ``kernel`` (the Python form by default): the only place they
+    are derived from the parameters."""
+    return kernel.FluidConstants((1.0 - fluid.eps_air) / fluid.eps_air, 1.0 / fluid.beta_fluid,
+                                 1.0 / fluid.c_ad, fluid.c_ad, fluid.p_atm, fluid.p_abs_min)
 
-    Precomputes the constants; :meth:`__call__` takes a gauge pressure in Pa (a float, no
-    checks) and returns Pa. Strictly positive for every finite input.
+
+class BulkModulus:
+    """Scalar evaluator of the effective bulk modulus for one fluid parameter set.
+
+    :meth:`__call__` takes a gauge pressure in Pa (a float, no checks) and returns Pa
+    (:func:`components.kernels.hydraulics.bulk_modulus`). Strictly positive for every finite
+    input.
     """
 
-    __slots__ = ("_a", "_inv_bf", "_inv_c", "_c", "_p0", "_pmin")
+    __slots__ = ("fluid", "_c")
 
     def __init__(self, fluid: FluidParams) -> None:
-        self._a = (1.0 - fluid.eps_air) / fluid.eps_air
-        self._inv_bf = 1.0 / fluid.beta_fluid
-        self._inv_c = 1.0 / fluid.c_ad
-        self._c = fluid.c_ad
-        self._p0 = fluid.p_atm
-        self._pmin = fluid.p_abs_min
+        self.fluid = fluid
+        self._c = fluid_constants(fluid)
 
     def __call__(self, p: float) -> float:
-        pa = p + self._p0
-        if pa < self._pmin:
-            pa = self._pmin
-        eps = 1.0 / (self._a * (pa / self._p0) ** self._inv_c + 1.0)
-        return 1.0 / (self._inv_bf + eps / (self._c * pa))
-
-    def constants(self) -> tuple[float, float, float, float, float, float]:
-        """The precomputed constants in the order of the compiled kernels' blocks
-        (``components/kernels.c``: ``(1 - eps0)/eps0, 1/beta_F, 1/c_ad, c_ad, P0, P_abs_min``)."""
-        return (self._a, self._inv_bf, self._inv_c, self._c, self._p0, self._pmin)
+        return _h.bulk_modulus(self._c, p)
 
     def air_fraction(self, p: float) -> float:
         """Volumetric air fraction ``eps_A`` at gauge pressure ``p`` (eq. 2.44)."""
-        pa = max(p + self._p0, self._pmin)
-        return 1.0 / (self._a * (pa / self._p0) ** self._inv_c + 1.0)
+        return _h.air_fraction(self._c, p)
 
 
 def effective_bulk_modulus(p, fluid: FluidParams | None = None):

@@ -93,8 +93,12 @@ class ChainLoad(NoLoad):
     def force(self, tool_x, tool_y, tool_vx, tool_vy) -> tuple[float, float]:
         """Tool-point force (N): the weight of the lifted chain, downwards."""
         _, ty, _, _ = _check_tool(tool_x, tool_y, tool_vx, tool_vy)
+        return 0.0, self.vertical_force(ty)
+
+    def vertical_force(self, tool_y: float) -> float:
+        """The vertical tool-point force (N, <= 0) at the tool height ``tool_y``; unchecked."""
         p = self.params
-        return 0.0, -p.density * p.g * self.lifted_length(ty)
+        return -p.density * p.g * self.lifted_length(tool_y)
 
     def potential(self, tool_y: float) -> float:
         """Potential energy of the lifted chain (J), zero with the tool at or below ground."""

@@ -1,34 +1,36 @@
-"""The optional compiled kernels of the drive, power-unit and arm steps (``components/kernels.c``).
+"""The compiled form of the kernels in :mod:`components.kernels`, and the choice between forms.
 
-The per-step kernels of :class:`~components.drive.ValveCylinder` and
-:class:`~components.mechanics.Arm` are scalar Python on 2-4 element states; transcribed to C
-they run many times faster, and the Python call around them becomes the cost. The C file is a
-line-by-line transcription of the Python kernels that keeps the order of every operation,
-so both paths give the same numbers to the last bit (``tests/test_native.py``); the Python code
-stays the definition and the fallback.
+The kernels (the drive's, the power unit's and the arm's arithmetic) are plain Python modules;
+each has a ``.pxd`` file beside it that declares C types for its records, functions and local
+variables (Cython's *pure Python mode*: the ``.py`` is the only definition, it runs as it is,
+and Cython compiles the same file to C). Compiled, they give the same numbers to the last bit
+(``tests/test_native.py``: every comparison is ``==``) many times faster; the Python form is the
+definition and the fallback.
 
-Where the library comes from, in this order:
+Where the compiled modules come from, in this order:
 
-1. ``_bhkernels.abi3.so`` beside this module (an extension module for CPython's stable ABI,
-   3.10 and later): the FMU build compiles it and puts it in each FMU's private bundle, so an
-   FMU needs no compiler where it runs;
-2. otherwise, when ``kernels.c`` is beside this module (a source tree or an installed package),
-   it is compiled once with ``$CC``/``cc`` and the Python headers into
-   ``${XDG_CACHE_HOME:-~/.cache}/backhoe-cosim/kernels/<digest>/`` (``$BACKHOE_COSIM_KERNELS``
-   overrides the folder); the digest covers the source, the flags and the machine.
+1. ``components/kernels/compiled/<kernel>.abi3.so`` (CPython's stable ABI, 3.11 and later):
+   the FMU build compiles them and puts them into each FMU's private bundle, so an FMU needs no
+   compiler, no Cython and nothing but the standard library and numpy where it runs;
+2. otherwise, in a source tree or an installed package with Cython and a C compiler, each
+   kernel is compiled once into ``${XDG_CACHE_HOME:-~/.cache}/backhoe-cosim/kernels/<digest>/``
+   (``$BACKHOE_COSIM_KERNELS`` overrides the folder); the digest covers the ``.py`` and ``.pxd``,
+   Cython's version, the flags, the Python ABI and the machine.
 
-When neither works (no compiler or headers, a module that does not load or is of another
-version, not CPython), the Python kernels run: nothing that ran before stops running, it only
-runs slower. :func:`status` says which path is in use and why.
+When neither works (no Cython, no compiler or headers, Python 3.10 - the generated code needs
+the 3.11 stable ABI for its typed buffers -, a module that does not load, not CPython), the
+Python kernels run: nothing that ran before stops running, it runs slower. :func:`status` says
+which form is in use and why.
 
-``BACKHOE_NATIVE=0`` selects the Python kernels, ``BACKHOE_NATIVE=1`` makes a missing library
-an error (the tests use both); the variable is read whenever a drive or an arm is created, so
+``BACKHOE_NATIVE=0`` selects the Python kernels, ``BACKHOE_NATIVE=1`` makes a missing compiled
+form an error (the tests use both); the variable is read whenever a component is created, so
 one process can compare the two (``python -m cosim bench``).
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib
 import importlib.machinery
 import importlib.util
 import os
@@ -39,23 +41,31 @@ import sys
 import sysconfig
 import tempfile
 from pathlib import Path
+from types import ModuleType
 
 from .cache import cache_folder
 
 HERE = Path(__file__).resolve().parent
-SOURCE = HERE / "kernels.c"
-MODULE = "_bhkernels"
-#: file name of the compiled module: CPython's stable ABI, one file for Python >= 3.10
-LIBRARY = f"{MODULE}.abi3.so"
-ABI_VERSION = 1
+SOURCES = HERE / "kernels"
+BUNDLED = SOURCES / "compiled"
+#: the kernel modules of :mod:`components.kernels`, each a ``.py`` with its ``.pxd``
+KERNELS = ("hydraulics", "mechanics")
 ENV = "BACKHOE_NATIVE"
+#: the stable ABI the compiled modules are built for (memoryviews need 3.11's buffer API)
+LIMITED_API = (3, 11)
+SUFFIX = ".abi3.so"
 
-#: compiler flags: no contraction of multiply-adds and no fast-math keep every operation as
-#: Python does it; no sin/cos builtins keep the compiler from merging them into sincos
-CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math",
-          "-fno-builtin-sin", "-fno-builtin-cos", "-fvisibility=hidden", "-Wall", "-Wextra")
+#: Cython's options: Python 3 semantics, and ``**`` as Python's float power (without
+#: ``cpow`` a float power is computed in complex arithmetic and differs in the last bit)
+CYTHON_FLAGS = ("-3", "-X", "cpow=True")
+#: C flags: no contraction of multiply-adds and no fast-math keep every operation as Python
+#: does it; no sin/cos builtins keep the compiler from merging them into sincos
+CFLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math",
+          "-fno-builtin-sin", "-fno-builtin-cos", "-fvisibility=hidden",
+          f"-DPy_LIMITED_API=0x{LIMITED_API[0]:02X}{LIMITED_API[1]:02X}0000",
+          "-DCYTHON_LIMITED_API=1")
 
-_loaded = None
+_loaded: dict[str, ModuleType] = {}
 _reason = "not loaded yet"
 _tried = False
 
@@ -70,7 +80,7 @@ def _mode() -> str:
         return "auto"
     if value in ("0", "no", "off", "false", "python"):
         return "off"
-    if value in ("1", "yes", "on", "true", "c"):
+    if value in ("1", "yes", "on", "true", "c", "compiled"):
         return "on"
     raise NativeUnavailable(f"{ENV}={os.environ[ENV]!r}: expected 0 (Python kernels), "
                             "1 (compiled kernels, required) or auto")
@@ -90,19 +100,34 @@ def _python_include() -> Path:
     return Path(sysconfig.get_paths()["include"])
 
 
+def _cython_version() -> str | None:
+    try:
+        import Cython
+    except ImportError:
+        return None
+    return Cython.__version__
+
+
 def digest() -> str:
-    """Hash of what the compiled module depends on: source, flags, machine."""
-    h = hashlib.sha256(SOURCE.read_bytes())
-    h.update(repr((CFLAGS, ABI_VERSION, platform.machine(), platform.system(),
-                   sys.implementation.name)).encode())
+    """Hash of what the compiled modules depend on: sources, Cython, flags, ABI, machine."""
+    h = hashlib.sha256()
+    for name in KERNELS:
+        for ext in (".py", ".pxd"):
+            h.update((SOURCES / f"{name}{ext}").read_bytes())
+    h.update(repr((_cython_version(), CYTHON_FLAGS, CFLAGS, platform.machine(),
+                   platform.system(), sys.implementation.name)).encode())
     return h.hexdigest()[:16]
 
 
-def compile_library(dest: Path, extra_flags: tuple[str, ...] = ()) -> Path:
-    """Compile ``kernels.c`` into the extension module ``dest`` (atomically); returns ``dest``.
-
-    Raises :class:`RuntimeError` naming what is missing or the compiler's complaint.
-    """
+def _check_toolchain() -> list[str]:
+    if sys.implementation.name != "cpython":
+        raise RuntimeError(f"{sys.implementation.name} is not CPython")
+    if sys.version_info[:2] < LIMITED_API:
+        raise RuntimeError(f"Python {sys.version_info[0]}.{sys.version_info[1]}: the compiled "
+                           f"kernels need CPython {LIMITED_API[0]}.{LIMITED_API[1]} or later "
+                           "(its stable ABI)")
+    if _cython_version() is None:
+        raise RuntimeError("Cython is not installed (pip install cython)")
     cc = _compiler()
     if cc is None:
         raise RuntimeError("no C compiler (set CC or install cc)")
@@ -110,92 +135,146 @@ def compile_library(dest: Path, extra_flags: tuple[str, ...] = ()) -> Path:
     if not (include / "Python.h").exists():
         raise RuntimeError(f"no Python headers (Python.h) in {include}: install the Python "
                            "development package")
+    return [*cc, "-I", str(include)]
+
+
+def compile_kernels(dest: Path, extra_flags: tuple[str, ...] = ()) -> list[Path]:
+    """Generate C from every kernel with Cython and compile it into ``dest/<kernel>.abi3.so``
+    (each file replaced atomically); returns the paths.
+
+    Raises :class:`RuntimeError` naming what is missing, or Cython's or the compiler's
+    complaint.
+    """
+    cc = _check_toolchain()
     dest = Path(dest)
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".bhkernels-", suffix=".so", dir=dest.parent)
-    os.close(fd)
-    try:
-        cmd = [*cc, *CFLAGS, *extra_flags, "-I", str(include), str(SOURCE), "-o", tmp, "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise RuntimeError(f"compiling {SOURCE.name} failed ({' '.join(cmd)}):\n"
-                               f"{proc.stderr.strip()}")
-        os.replace(tmp, dest)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return dest
+    dest.mkdir(parents=True, exist_ok=True)
+    out = []
+    with tempfile.TemporaryDirectory(prefix="backhoe_kernels_") as tmp:
+        # the package layout, so that Cython names the modules components.kernels.<kernel>
+        pkg = Path(tmp) / "components" / "kernels"
+        pkg.mkdir(parents=True)
+        (pkg.parent / "__init__.py").write_text("")
+        (pkg / "__init__.py").write_text("")
+        for name in KERNELS:
+            for ext in (".py", ".pxd"):
+                shutil.copyfile(SOURCES / f"{name}{ext}", pkg / f"{name}{ext}")
+            c_file = pkg / f"{name}.c"
+            cmd = [sys.executable, "-m", "cython", *CYTHON_FLAGS, str(pkg / f"{name}.py"),
+                   "-o", str(c_file)]
+            proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
+            if proc.returncode != 0:
+                raise RuntimeError(f"Cython failed on kernels/{name}.py ({' '.join(cmd)}):\n"
+                                   f"{(proc.stderr or proc.stdout).strip()}")
+            target = dest / f"{name}{SUFFIX}"
+            fd, part = tempfile.mkstemp(prefix=f".{name}-", suffix=".so", dir=dest)
+            os.close(fd)
+            try:
+                cmd = [*cc, *CFLAGS, *extra_flags, str(c_file), "-o", part, "-lm"]
+                proc = subprocess.run(cmd, capture_output=True, text=True)
+                if proc.returncode != 0:
+                    raise RuntimeError(f"compiling kernels/{name}.py's C failed "
+                                       f"({' '.join(cmd)}):\n{proc.stderr.strip()}")
+                os.replace(part, target)
+            finally:
+                if os.path.exists(part):
+                    os.unlink(part)
+            out.append(target)
+    return out
 
 
-def _open(path: Path):
-    name = f"{__package__}.{MODULE}" if __package__ else MODULE
-    loader = importlib.machinery.ExtensionFileLoader(name, str(path))
-    spec = importlib.util.spec_from_file_location(name, str(path), loader=loader)
+def open_module(name: str, path: Path) -> ModuleType:
+    """Load the compiled kernel ``name`` from ``path`` (as ``<package>.kernels.compiled.<name>``:
+    the Python form keeps its own name)."""
+    full = f"{__package__}.kernels.compiled.{name}" if __package__ else name
+    loader = importlib.machinery.ExtensionFileLoader(full, str(path))
+    spec = importlib.util.spec_from_file_location(full, str(path), loader=loader)
     module = importlib.util.module_from_spec(spec)
-    loader.exec_module(module)
-    version = module.abi_version()
-    if version != ABI_VERSION:
-        raise ImportError(f"{path} is version {version}, this code needs {ABI_VERSION}")
+    # a Cython module enters itself into sys.modules under the name it was compiled as
+    # (components.kernels.<name>, the Python form's) when that is free: keep it the Python's
+    compiled_as = f"components.kernels.{name}"
+    before = sys.modules.get(compiled_as)
+    try:
+        loader.exec_module(module)
+    finally:
+        if sys.modules.get(compiled_as) is module:
+            if before is None:
+                del sys.modules[compiled_as]
+            else:
+                sys.modules[compiled_as] = before
     return module
+
+
+def _open_all(folder: Path) -> dict[str, ModuleType]:
+    return {name: open_module(name, folder / f"{name}{SUFFIX}") for name in KERNELS}
 
 
 def _load() -> None:
     global _loaded, _reason, _tried
     _tried = True
-    bundled = HERE / LIBRARY
-    if bundled.exists():
+    if all((BUNDLED / f"{n}{SUFFIX}").exists() for n in KERNELS):
         try:
-            _loaded = _open(bundled)
-            _reason = f"compiled kernels from {bundled}"
-        except (ImportError, OSError, AttributeError) as exc:
-            _reason = f"Python kernels: the bundled {bundled.name} does not load ({exc})"
+            _loaded = _open_all(BUNDLED)
+            _reason = f"compiled kernels from {BUNDLED}"
+        except (ImportError, OSError) as exc:
+            _loaded = {}
+            _reason = f"Python kernels: the bundled compiled kernels do not load ({exc})"
         return
-    if sys.implementation.name != "cpython":
-        _reason = f"Python kernels: {sys.implementation.name} is not CPython"
+    if not all((SOURCES / f"{n}.pxd").exists() for n in KERNELS):
+        _reason = "Python kernels: neither compiled kernels nor their .pxd files beside the code"
         return
-    if not SOURCE.exists():
-        _reason = "Python kernels: neither a compiled module nor kernels.c beside the code"
-        return
-    target = cache_dir() / digest() / LIBRARY
     try:
-        if not target.exists():
-            compile_library(target)
-        _loaded = _open(target)
-        _reason = f"compiled kernels from {target}"
-    except (ImportError, OSError, RuntimeError, AttributeError) as exc:
+        folder = cache_dir() / digest()
+        if not all((folder / f"{n}{SUFFIX}").exists() for n in KERNELS):
+            compile_kernels(folder)
+        _loaded = _open_all(folder)
+        _reason = f"compiled kernels from {folder}"
+    except (ImportError, OSError, RuntimeError) as exc:
+        _loaded = {}
         _reason = f"Python kernels: {exc}"
 
 
-def library():
-    """The compiled kernels' module, or ``None`` for the Python ones (``BACKHOE_NATIVE``).
+def compiled(name: str) -> ModuleType | None:
+    """The compiled kernel ``name``, or ``None`` for the Python one (``BACKHOE_NATIVE``).
 
-    Raises :class:`NativeUnavailable` when ``BACKHOE_NATIVE=1`` and they cannot be used.
-    """
+    Raises :class:`NativeUnavailable` when ``BACKHOE_NATIVE=1`` and it cannot be used."""
+    if name not in KERNELS:
+        raise KeyError(f"no kernel {name!r}: the kernels are {', '.join(KERNELS)}")
     mode = _mode()
     if mode == "off":
         return None
     if not _tried:
         _load()
-    if _loaded is None and mode == "on":
+    module = _loaded.get(name)
+    if module is None and mode == "on":
         raise NativeUnavailable(f"{ENV}=1 but {_reason}")
-    return _loaded
+    return module
 
 
-def select(native: bool | None):
-    """The module for a component's ``native`` argument: ``False`` the Python kernels,
-    ``None`` :func:`library`, ``True`` the compiled ones or :class:`NativeUnavailable`."""
+def kernels(name: str, native: bool | None = None) -> ModuleType:
+    """The kernel module ``name`` for a component's ``native`` argument: ``False`` the Python
+    form, ``None`` the compiled one when available (``BACKHOE_NATIVE``), ``True`` the compiled
+    one or :class:`NativeUnavailable`. Both forms have the same names and give the same
+    numbers."""
+    python = importlib.import_module(f"{__package__}.kernels.{name}")
     if native is False:
-        return None
+        return python
     if native is True and _mode() == "off":
         raise NativeUnavailable(f"compiled kernels requested, but {ENV}=0")
-    lib = library()
-    if lib is None and native:
-        raise NativeUnavailable(f"compiled kernels requested: {status()}")
-    return lib
+    module = compiled(name)
+    if module is None:
+        if native:
+            raise NativeUnavailable(f"compiled kernels requested: {status()}")
+        return python
+    return module
+
+
+def is_compiled(module: ModuleType) -> bool:
+    """Whether a kernel module of :func:`kernels` is the compiled form."""
+    return str(getattr(module, "__file__", "")).endswith(SUFFIX)
 
 
 def status() -> str:
-    """Which kernels a drive or arm created now would use, and why."""
+    """Which kernels a component created now would use, and why."""
     mode = _mode()
     if mode == "off":
         return f"Python kernels ({ENV}=0)"
@@ -204,7 +283,7 @@ def status() -> str:
     return _reason
 
 
-if (HERE / LIBRARY).exists():
+if all((BUNDLED / f"{n}{SUFFIX}").exists() for n in KERNELS):
     # inside an FMU: load now, while the extraction folder is certain to exist (an FMU's
     # bundle is imported whole at load time and needs nothing from that folder afterwards)
     _load()

@@ -17,10 +17,11 @@ the 25 000 rad/s of the sub-steps, so the explicit coupling between sub-steps co
 stability.
 The load flow drawn by the drives is an input held over the step.
 
-The continuous right-hand side :meth:`PowerUnit.derivatives` is the same model for the monolithic
-reference simulation. The sub-step loop also exists as a line-by-line C transcription
-(``bh_pump_step`` in ``components/kernels.c``, :mod:`components.native`), used when
-available: the same results to the last bit.
+The sub-step loop is :func:`components.kernels.hydraulics.pump_step`, compiled from the same
+file when available (:mod:`components.native`: the same results to the last bit); the
+continuous right-hand side :meth:`PowerUnit.derivatives`
+(:func:`components.kernels.hydraulics.pump_rates`) is the same model for the monolithic
+reference simulation.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import numpy as np
 
 from . import native as _native
 from .errors import InputRangeError
-from .fluid import BulkModulus
+from .fluid import BulkModulus, fluid_constants
 from .parameters.hydraulics import PowerUnitParams
 from .valve import discretise
 
@@ -92,14 +93,38 @@ class PowerUnit:
         self.z = 0.0
         self.q_pump = 0.0
         self.swash = 0.0
-        self._lib = _native.select(native)
-        self._plan_h = None      # step size of _plan: (n, hs, ZOH block) for the compiled step
-        self._block_of = None    # the parameters the compiled block was made from
+        self._kernel = _native.kernels("hydraulics", native)
+        self._plan_h = None      # step size of _plan, the SwashStep of its sub-steps
+        self._const = None
+        self._const_of = None    # the parameters the constants were made from
 
     @property
     def native(self) -> bool:
         """Whether this unit steps with the compiled kernel (:mod:`components.native`)."""
-        return self._lib is not None
+        return _native.is_compiled(self._kernel)
+
+    @property
+    def kernel(self):
+        """The kernel module this unit computes with (:mod:`components.kernels.hydraulics`)."""
+        return self._kernel
+
+    @property
+    def constants(self):
+        """The unit's :class:`~components.kernels.hydraulics.PumpConstants` for
+        :attr:`kernel`; they follow :attr:`params` (``p_cmd`` is tunable)."""
+        if self.params is not self._const_of:
+            self._const = self.constants_for(self._kernel)
+            self._const_of = self.params
+        return self._const
+
+    def constants_for(self, kernel):
+        """The :class:`~components.kernels.hydraulics.PumpConstants` of :attr:`params`, a
+        record of the kernel module ``kernel``: the only place they are made."""
+        p = self.params
+        return kernel.PumpConstants(p.k_p, p.k_i, p.p_cmd, p.c_leak, p.relief_conductance,
+                                    p.p_relief, p.p_ceiling, self.q_max, p.v_control,
+                                    fluid_constants(p.fluid, kernel),
+                                    2.0 * math.pi * p.f_swash, p.zeta_swash)
 
     def initialize(self, *, p_s: float | None = None, q_load: float = 0.0) -> None:
         """Start in equilibrium at ``p_s`` (default ``p_cmd``), delivering ``q_load`` + leakage."""
@@ -146,34 +171,6 @@ class PowerUnit:
             raise InputRangeError(f"power unit: step size h must be > 0, got {h!r}")
         self._step(q_load, h)
 
-    def _step_native(self, q_load: float, h: float) -> None:
-        """:meth:`_step` in ``bh_pump_step`` (kernels.c): the same operations in C."""
-        lib = self._lib
-        p = self.params
-        if p is not self._block_of:   # p_cmd is tunable: the block follows the parameters
-            self._block = lib.block(self.kernel_block())
-            self._block_of = p
-        if h != self._plan_h:
-            n = max(1, math.ceil(h / self.h_max - 1e-9))
-            hs = h / n
-            self._plan = (n, hs, lib.block(self._disc_for(hs)))
-            self._plan_h = h
-        n, hs, d = self._plan
-        bad, ps, al, ad_, z, vol_pump = lib.pump_step(self._block, d, self.p_s, self.alpha,
-                                                      self.alpha_dot, self.z, q_load, n, hs)
-        if bad:
-            self._refuse(ps, al)
-        self._finish(ps, al, ad_, z, vol_pump, h)
-
-    def kernel_block(self) -> list[float]:
-        """The unit's constants in the layout of the compiled kernels (``U_*`` of
-        ``components/kernels.c``): the step's, then the swash plate's ``w`` and ``zeta`` that
-        only the continuous form (``bh_pump_derivatives``) reads."""
-        p = self.params
-        return [p.k_p, p.k_i, p.p_cmd, p.c_leak, p.relief_conductance, p.p_relief, p.p_ceiling,
-                self.q_max, p.v_control, *self._beta.constants(), 2.0 * math.pi * p.f_swash,
-                p.zeta_swash]
-
     def _refuse(self, ps, al):
         raise FloatingPointError(f"power unit: step produced a non-finite state "
                                  f"(p_s {ps!r}, swash {al!r}); not taken")
@@ -194,41 +191,20 @@ class PowerUnit:
         return d
 
     def _step(self, q_load: float, h: float) -> None:
-        if self._lib is not None:
-            self._step_native(q_load, h)
-            return
-        n = max(1, math.ceil(h / self.h_max - 1e-9))
-        hs = h / n
-        a00, a01, a10, a11, b0, b1 = self._disc_for(hs)
-        p = self.params
-        kp, ki, pcmd = p.k_p, p.k_i, p.p_cmd
-        cl, g, prel, pmax = p.c_leak, p.relief_conductance, p.p_relief, p.p_ceiling
-        qmax, vc, beta = self.q_max, p.v_control, self._beta
-        ps, al, ad_, z = self.p_s, self.alpha, self.alpha_dot, self.z
-        vol_pump = 0.0
-        for _ in range(n):
-            e = pcmd - ps
-            u = kp * e + z
-            windup = (u >= 1.0 and e > 0.0) or (u <= 0.0 and e < 0.0)
-            u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
-            al_old = al
-            al, ad_ = a00 * al + a01 * ad_ + b0 * u, a10 * al + a11 * ad_ + b1 * u
-            am = 0.5 * (al_old + al)
-            am = 0.0 if am < 0.0 else (1.0 if am > 1.0 else am)
-            q_p = qmax * am
-            rel, grel = (-g * (ps - prel), -g) if ps > prel else (0.0, 0.0)
-            c = hs * beta(ps) / vc
-            dps = c * (q_p - q_load - cl * ps + rel) / (1.0 + c * (cl - grel))
-            ps += dps
-            if ps < 0.0:
-                ps = 0.0
-            elif ps > pmax:
-                ps = pmax
-            if not windup:
-                z += ki * e * hs
-                z = 0.0 if z < 0.0 else (1.0 if z > 1.0 else z)
-            vol_pump += q_p * hs
-        if not all(math.isfinite(a) for a in (ps, al, ad_, z, vol_pump)):
+        """The sub-steps of :func:`components.kernels.hydraulics.pump_step`."""
+        kernel = self._kernel
+        if h != self._plan_h:
+            n = max(1, math.ceil(h / self.h_max - 1e-9))
+            hs = h / n
+            self._plan = kernel.SwashStep(n, hs, *self._disc_for(hs))
+            self._plan_h = h
+        try:
+            bad, ps, al, ad_, z, vol_pump = kernel.pump_step(
+                self.constants, self._plan, self.p_s, self.alpha, self.alpha_dot, self.z,
+                q_load)
+        except (ValueError, ZeroDivisionError, OverflowError) as exc:
+            raise FloatingPointError(f"power unit: step failed ({exc}); not taken") from None
+        if bad:
             self._refuse(ps, al)
         self._finish(ps, al, ad_, z, vol_pump, h)
 
@@ -240,17 +216,15 @@ class PowerUnit:
         return np.array([self.p_s, self.alpha, self.alpha_dot, self.z])
 
     def derivatives(self, y, q_load: float) -> list[float]:
-        """Time derivative of ``y = [p_s, alpha, alpha_dot, z]`` (no checks, no side effects)."""
-        p = self.params
-        ps, al, ad_, z = y
-        e = p.p_cmd - ps
-        u_raw = p.k_p * e + z
-        u = min(max(u_raw, 0.0), 1.0)
-        w = 2.0 * math.pi * p.f_swash
-        q_p = self.q_max * min(max(al, 0.0), 1.0)
-        rel = -p.relief_conductance * (ps - p.p_relief) if ps > p.p_relief else 0.0
-        dps = self._beta(ps) / p.v_control * (q_p - q_load - p.c_leak * ps + rel)
-        dz = p.k_i * e
-        if ((u_raw >= 1.0 or z >= 1.0) and e > 0.0) or ((u_raw <= 0.0 or z <= 0.0) and e < 0.0):
-            dz = 0.0
-        return [dps, ad_, w * w * (u - al) - 2.0 * p.zeta_swash * w * ad_, dz]
+        """Time derivative of ``y = [p_s, alpha, alpha_dot, z]`` (no checks, no side effects;
+        :func:`components.kernels.hydraulics.pump_rates`)."""
+        if self.native:   # typed buffers
+            y = np.ascontiguousarray(y, dtype=float)
+            dy = np.empty(4)
+        else:
+            y = [float(a) for a in y]
+            dy = [0.0] * 4
+        if len(y) != 4:
+            raise InputRangeError(f"power unit: state must have 4 values, got {len(y)}")
+        self._kernel.pump_rates(self.constants, y, 0, float(q_load), dy)
+        return list(dy) if self.native else dy

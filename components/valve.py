@@ -19,7 +19,18 @@ import math
 
 import numpy as np
 
+from .kernels.hydraulics import (
+    opening,
+    port_flow_slopes,
+    port_flows,
+    signed_sqrt,
+    signed_sqrt_slope,
+)
 from .parameters.hydraulics import SpoolParams, ValveParams
+
+#: the orifice law and the opening are the kernels' (:mod:`components.kernels.hydraulics`)
+__all__ = ["OrificeModel", "discretise", "expm", "opening", "port_flow_slopes", "port_flows",
+           "signed_sqrt", "signed_sqrt_slope", "spool_frequency_response", "spool_state_space"]
 
 TWO_PI = 2.0 * math.pi
 
@@ -96,49 +107,6 @@ def spool_frequency_response(spool: SpoolParams, freq_hz) -> np.ndarray:
     return g
 
 
-def signed_sqrt(dp: float, p_tr: float) -> float:
-    """Regularised ``sign(dp) sqrt(|dp|)`` (Pa^0.5): exact for ``|dp| >= p_tr``.
-
-    Inside ``|dp| < p_tr`` it is the odd cubic ``dp (5 - (dp/p_tr)^2) / (4 sqrt(p_tr))`` that
-    matches value and slope at ``+-p_tr``: smooth (C1), odd, with the finite slope
-    ``5 / (4 sqrt(p_tr))`` at zero pressure drop (model notes: orifice equations).
-    """
-    if dp >= p_tr:
-        return math.sqrt(dp)
-    if dp <= -p_tr:
-        return -math.sqrt(-dp)
-    r = dp / p_tr
-    return dp * (5.0 - r * r) / (4.0 * math.sqrt(p_tr))
-
-
-def signed_sqrt_slope(dp: float, p_tr: float) -> float:
-    """Derivative of :func:`signed_sqrt` with respect to ``dp`` (Pa^-0.5); always > 0."""
-    adp = abs(dp)
-    if adp >= p_tr:
-        return 0.5 / math.sqrt(adp)
-    r = dp / p_tr
-    return (5.0 - 3.0 * r * r) / (4.0 * math.sqrt(p_tr))
-
-
-def opening(x_v: float, dead_band: float) -> float:
-    """Effective spool opening (%) after spool saturation and dead band (Figure B.6).
-
-    ``o = sign(x) max(|x| - dead_band, 0)`` with ``x = clip(x_v, -100, 100)``; the flow
-    coefficient of a dead-band valve is scaled to the linear range (eq. B.12).
-    """
-    if x_v > 100.0:
-        x_v = 100.0
-    elif x_v < -100.0:
-        x_v = -100.0
-    if dead_band <= 0.0:
-        return x_v
-    if x_v > dead_band:
-        return x_v - dead_band
-    if x_v < -dead_band:
-        return x_v + dead_band
-    return 0.0
-
-
 class OrificeModel:
     """Port flows of a 4/3 valve (equations after eq. 2.39 as read in docs/model-notes.md).
 
@@ -161,13 +129,13 @@ class OrificeModel:
         self.dead_band = valve.dead_band
 
     def flows(self, o: float, p_s: float, p_a: float, p_b: float) -> tuple[float, float]:
-        """``(Q_A, Q_B)`` in m^3/s into chambers A and B for opening ``o`` (%)."""
-        ptr = self.p_tr
-        if o >= 0.0:
-            return (self.k_a * o * signed_sqrt(p_s - p_a, ptr),
-                    -self.k_b * o * signed_sqrt(p_b, ptr))
-        return (self.k_a * o * signed_sqrt(p_a, ptr),
-                -self.k_b * o * signed_sqrt(p_s - p_b, ptr))
+        """``(Q_A, Q_B)`` in m^3/s into chambers A and B for opening ``o`` (%)
+        (:func:`components.kernels.hydraulics.port_flows`)."""
+        return port_flows(self.k_a, self.k_b, self.p_tr, o, p_s, p_a, p_b)
+
+    def slopes(self, o: float, p_s: float, p_a: float, p_b: float) -> tuple[float, float]:
+        """``(dQ_A/dP_A, dQ_B/dP_B)`` (m^3/(s Pa)) of :meth:`flows`."""
+        return port_flow_slopes(self.k_a, self.k_b, self.p_tr, o, p_s, p_a, p_b)
 
     def supply_flow(self, o: float, p_s: float, p_a: float, p_b: float) -> float:
         """Flow drawn from the supply port P (m^3/s); negative if the load pushes back into P."""

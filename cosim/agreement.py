@@ -49,9 +49,9 @@ def _key(s: str, c: str) -> str:
 
 def default_integrator() -> str:
     """The integrator a reference run uses by default here (see :class:`ReferenceSimulation`)."""
-    from components.native import library
+    from .reference import default_integrator as integrator
 
-    return "radau-c" if library() is not None else "scipy"
+    return integrator()
 
 
 def measure_spread(out: str | Path, factors=FACTORS, jobs: int | None = None,

@@ -210,7 +210,7 @@ def _build_set(out, wrappers: dict[str, tuple[Path, tuple[Path, ...]]], force: b
                 try:
                     if binary is None:
                         binary = compile_binary(Path(tmp) / "pyfmi2.so", compiler_flags)
-                        kernels, no_kernels = compile_kernels(Path(tmp) / "kernels.so")
+                        kernels, no_kernels = compile_kernels(Path(tmp) / "kernels")
                         if kernels is None:
                             print(f"note: the FMUs get no compiled kernels and will run their "
                                   f"Python kernels ({no_kernels})", file=sys.stderr)

@@ -77,9 +77,9 @@ def _parser() -> argparse.ArgumentParser:
     def common(sp):
         sp.add_argument("--engine", choices=ENGINES, default="cosim",
                         help="simulation engine (default: %(default)s)")
-        sp.add_argument("--integrator", choices=("radau-c", "scipy"), default=None,
-                        help="reference: Radau IIA compiled (default when the compiled "
-                             "kernels are available) or scipy's")
+        sp.add_argument("--integrator", choices=("cvode", "scipy"), default=None,
+                        help="reference: SUNDIALS' CVODE (default when scikit-sundae is "
+                             "installed) or scipy's Radau")
         sp.add_argument("--ssp", type=Path, default=None,
                         help="system file for cosim (default: BackhoeSystem.ssp of the build "
                              "folder, built when missing or stale)")

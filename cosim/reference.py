@@ -1,14 +1,22 @@
 """Monolithic reference simulation: the whole rig in one process, integrated together.
 
 This is the yardstick for the co-simulation. All continuous parts - power unit, the four
-valve-cylinder drives, the arm and the load - are one ODE system, assembled from the *same*
-component code the FMUs call (their ``derivatives`` / ``arm_rhs`` forms), and integrated with
-the implicit Radau IIA method at tight tolerances (scipy's algorithm, compiled: see below).
+valve-cylinder drives, the arm and the load - are one ODE system (:class:`SystemRates`),
+composed of the components' public kernels (the continuous forms ``drive_rates`` and
+``pump_rates`` of :mod:`components.kernels.hydraulics`, ``tool`` and ``accel`` of
+:mod:`components.kernels.mechanics`, the loads' ``tension``/``rhs``: the same code the FMUs
+step with, compiled when the components are) and integrated at tight tolerances by a well-kept
+stiff solver: SUNDIALS' CVODE (variable-order BDF with a dense Newton solve, through
+scikit-sundae; the default) or scipy's Radau IIA (``integrator="scipy"``).
+
 The PLC is discrete: at every 1 ms sample the controller reads the state (quantised positions,
 dipper pressures, supply pressure), computes the four valve commands, and these are held
 (zero-order hold) over the next millisecond; the valves' pure delays (4WRKE 8 ms, optional
 command delays) are applied to that command record, exactly, because they are whole numbers of
-samples.
+samples. The held commands make the right-hand side jump at every sample, so CVODE is started
+afresh there (its multistep history would straddle the jump); Radau is a one-step method and
+simply continues, its derivative re-evaluated with the new commands, its step size, Jacobian
+and LU factors carried over.
 
 Start: static equilibrium. The arm is at rest at the scenario's posture; each drive's chamber
 pressures hold the cylinder force that keeps the arm (and the initial load force) in balance,
@@ -16,17 +24,8 @@ with ``P_A + P_B = P_S`` (null pressures of a centred valve, :meth:`ValveCylinde
 the power unit is at its set pressure delivering its leakage; the controller starts with zero
 error. Nothing jolts at ``t = 0``.
 
-Radau is a one-step method, so it is simply continued across each sample boundary: it is made to
-end its last step exactly on the boundary, the derivative is re-evaluated with the new held
-commands, and step size, Jacobian and LU factors carry over. ``integrator="radau-c"`` (the
-default when the compiled kernels are available) runs scipy's algorithm compiled, over the whole
-right-hand side in C (``components/kernels.c``: the same numbers as
-:meth:`ReferenceSimulation.rhs` to the last bit), one call per sample; it takes the same steps
-as scipy up to rounding (the same number of Jacobians and LU factorisations over a second), in
-about a sixteenth of the wall time. ``integrator="scipy"`` runs :class:`scipy.integrate.Radau`.
-
 The default ``rtol = 1e-5`` is converged: ten times tighter tolerances change the dipper
-position by about 1e-4 um RMS (``tests/test_reference.py``), far below 1 um.
+position by far less than 1 um RMS (``tests/test_reference.py``).
 """
 
 from __future__ import annotations
@@ -37,18 +36,14 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import Radau
 
 from components.controllers import make_controller
 from components.drive import ValveCylinder
 from components.errors import InputRangeError, ParameterError
 from components.experiments import Scenario, get_scenario
 from components.loads import ChainLoad, NoLoad, PalletLoad, make_load
-from components.mechanics import arm_model, holding_forces
-from components.mechanics.integration import accel_kernel
-from components.mechanics.kinematics import tool_kernel
-from components.native import NativeUnavailable
-from components.native import status as _native_status
+from components.mechanics import Arm
+from components.native import is_compiled
 from components.parameters.names import CYLINDERS
 from components.power_unit import PowerUnit
 from components.trajectory import Trajectory
@@ -61,18 +56,28 @@ SAMPLE_TIME = 1e-3
 
 DIPPER = 1
 
-INTEGRATORS = ("scipy", "radau-c")
-"""The reference's integrators: scipy's Radau over :meth:`ReferenceSimulation.rhs`, or the
-same Radau IIA algorithm in C over the compiled right-hand side (``components/kernels.c``)."""
-
-_RADAU_FAILURES = {1: "step size fell below 10 ulp of t (the error or the Newton iteration "
-                      "cannot be controlled)",
-                   2: "the state or its derivative became non-finite",
-                   3: "more than {max_steps} steps in one sample (the tolerances cannot be met)"}
+INTEGRATORS = ("cvode", "scipy")
+"""The reference's integrators: SUNDIALS' CVODE (BDF, scikit-sundae) or scipy's Radau IIA,
+both over :class:`SystemRates`."""
 
 
 class SimulationError(RuntimeError):
     """A simulation run failed; the message names the run and the time."""
+
+
+def cvode_available() -> bool:
+    """Whether scikit-sundae's CVODE can be imported here."""
+    try:
+        import sksundae.cvode  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def default_integrator() -> str:
+    """The integrator a reference run uses by default here: ``cvode`` when scikit-sundae is
+    installed, else ``scipy``."""
+    return "cvode" if cvode_available() else "scipy"
 
 
 @dataclass
@@ -89,6 +94,118 @@ class Tolerances:
     def tightened(self, factor: float) -> Tolerances:
         """All tolerances divided by ``factor``."""
         return Tolerances(*(getattr(self, f) / factor for f in self.__dataclass_fields__))
+
+
+class _Load:
+    """A load of :mod:`components.loads` as a part of the monolithic system: its force on the
+    tool from the system's state and, for the pallet, its two states' rates."""
+
+    def __init__(self, kind: str, params=None):
+        self.model = make_load(kind, params)
+        self.pallet = isinstance(self.model, PalletLoad)
+        self.chain = isinstance(self.model, ChainLoad)
+        if not (self.pallet or self.chain or type(self.model) is NoLoad):
+            raise TypeError(f"the reference has no continuous form of the load "
+                            f"{type(self.model).__name__}")
+        self.n_states = 2 if self.pallet else 0
+
+    def initialize(self) -> None:
+        if self.pallet:
+            self.model.set_state((self.model.y_rest, 0.0))
+
+    def state_vector(self) -> list[float]:
+        return list(self.model.get_state())
+
+    def force(self, tool, y, il: int) -> tuple[float, float]:
+        if self.pallet:
+            return 0.0, -self.model.tension(tool[1], tool[3], y[il], y[il + 1])
+        if self.chain:
+            return 0.0, self.model.vertical_force(tool[1])
+        return 0.0, 0.0
+
+    def rates(self, tool, y, il: int, dy) -> None:
+        if self.pallet:
+            dy[il], dy[il + 1] = self.model.rhs((y[il], y[il + 1]), tool[1], tool[3])
+
+    def atol(self, atol_position: float, atol_velocity: float) -> list[float]:
+        return [atol_position, atol_velocity] if self.pallet else []
+
+
+class SystemRates:
+    """The rig's right-hand side, composed of the components' public kernels.
+
+    State ``[hpu(4) | drive_0 | ... | drive_3 | x(4) v(4) | load]``. The valve commands are
+    held in :attr:`commands` (the delayed ZOH commands of the running sample). The drives,
+    the power unit and the arm must compute with the same form of the kernels (all compiled or
+    all interpreted); the compiled forms need the state as a float64 array.
+    """
+
+    def __init__(self, hpu: PowerUnit, drives, arm: Arm, load: _Load):
+        self.hpu, self.drives, self.arm, self.load = hpu, list(drives), arm, load
+        self.hydraulics = hpu.kernel
+        self.mechanics = arm.kernel
+        forms = {is_compiled(self.hydraulics), is_compiled(self.mechanics),
+                 *(is_compiled(d.kernel) for d in self.drives)}
+        if len(forms) != 1 or any(d.kernel is not self.hydraulics for d in self.drives):
+            raise ParameterError("the reference's components must all use the same kernels "
+                                 "(compiled or Python)")
+        self.compiled = forms.pop()
+        self.offsets = []
+        n = PowerUnit.n_states
+        for d in self.drives:
+            self.offsets.append(n)
+            n += d.n_states
+        self.ix = n
+        self.il = n + 8
+        self.n_states = self.il + load.n_states
+        self.commands = [0.0] * len(self.drives)
+        self._drive_constants = [d.constants for d in self.drives]
+        self._pump_constants = hpu.constants
+        self._work = self.mechanics.ArmWork()
+        self._terms = self.mechanics.Terms()
+        self._forces = [0.0] * 4
+
+    def tool(self, y) -> tuple[float, float, float, float]:
+        """Tool point ``(x, y, vx, vy)`` of the state ``y``."""
+        return tuple(self.mechanics.arm_tool(self.arm.constants, y, self.ix, self._terms))
+
+    def __call__(self, y, dy) -> None:
+        """``dy`` (filled) of the state ``y``; with the compiled kernels both float64 arrays,
+        with the Python ones any sequences of floats (``dy`` a list)."""
+        drive_rates = self.hydraulics.drive_rates
+        ix = self.ix
+        offsets = self.offsets
+        commands = self.commands
+        p_s = y[0]
+        forces = self._forces
+        q_s = 0.0
+        for i, c in enumerate(self._drive_constants):
+            forces[i], q = drive_rates(c, y, offsets[i], commands[i], p_s, y[ix + i],
+                                       y[ix + 4 + i], dy)
+            q_s += q
+        self.hydraulics.pump_rates(self._pump_constants, y, 0, q_s, dy)
+        mech = self.mechanics
+        ac = self.arm.constants
+        tool = mech.arm_tool(ac, y, ix, self._terms)
+        w = self._work
+        w.f = forces
+        w.fx, w.fy = self.load.force(tool, y, self.il)
+        mech.arm_rates(ac, w, y, ix, dy)
+        if self.load.n_states:
+            self.load.rates(tool, y, self.il, dy)
+
+    def evaluate(self, y: np.ndarray) -> np.ndarray:
+        """The derivative of the state ``y`` as a new array."""
+        y = np.ascontiguousarray(y, dtype=float)
+        if y.shape != (self.n_states,):
+            raise InputRangeError(f"state must have {self.n_states} values, got {y.shape}")
+        if self.compiled:
+            dy = np.empty_like(y)
+            self(y, dy)
+            return dy
+        dy = [0.0] * self.n_states
+        self(y.tolist(), dy)
+        return np.array(dy)
 
 
 @dataclass
@@ -111,15 +228,13 @@ class ReferenceSimulation:
         :class:`~components.errors.ParameterError` naming it.
     native : bool, optional
         Evaluate the right-hand side with the compiled kernels (:mod:`components.native`: the
-        same numbers to the last bit, several times faster) or the Python ones; ``None``
-        (default) takes the compiled ones when available and ``BACKHOE_NATIVE`` is not 0.
+        same numbers to the last bit, many times faster) or the Python ones; ``None`` (default)
+        takes the compiled ones when available and ``BACKHOE_NATIVE`` is not 0.
     integrator : str, optional
-        ``"radau-c"``: scipy's Radau IIA algorithm (order 5, its step-size control, Newton
-        iteration and Jacobian policy, adaptive finite-difference Jacobian) compiled with the
-        whole right-hand side (``components/kernels.c``), which needs the compiled kernels;
-        ``"scipy"``: :class:`scipy.integrate.Radau` over :meth:`rhs`. Same tolerances, the same
-        decisions up to rounding (``tests/test_reference_radau.py``). ``None`` (default):
-        ``"radau-c"`` when the compiled kernels are in use, else ``"scipy"``.
+        ``"cvode"``: SUNDIALS' CVODE (BDF, orders 1-5, dense Newton solve with a
+        difference-quotient Jacobian; scikit-sundae), started afresh at every sample;
+        ``"scipy"``: :class:`scipy.integrate.Radau` (order 5), continued across the samples.
+        ``None`` (default): :func:`default_integrator`.
     """
 
     scenario: Scenario | str
@@ -129,14 +244,19 @@ class ReferenceSimulation:
     parameters: dict | None = None
     native: bool | None = None
     integrator: str | None = None
-    #: the compiled integrator's limit of steps within one 1 ms sample (it takes about 5): a
-    #: run whose tolerances cannot be met fails there instead of running on for hours
+    #: the solver's limit of steps within one 1 ms sample (it takes a few): a run whose
+    #: tolerances cannot be met fails there instead of running on for hours
     max_steps_per_sample = 100_000
 
     def __post_init__(self) -> None:
-        if self.integrator is not None and self.integrator not in INTEGRATORS:
+        if self.integrator is None:
+            self.integrator = default_integrator()
+        if self.integrator not in INTEGRATORS:
             raise ParameterError(f"integrator = {self.integrator!r}: expected one of "
                                  f"{', '.join(INTEGRATORS)}")
+        if self.integrator == "cvode" and not cvode_available():
+            raise ParameterError("integrator = 'cvode' needs scikit-sundae "
+                                 "(pip install scikit-sundae)")
         if isinstance(self.scenario, str):
             self.scenario = get_scenario(self.scenario)
         sc = self.scenario
@@ -156,122 +276,61 @@ class ReferenceSimulation:
             return builder_args(inst, values, sc.load, self.controller, sc.name)
 
         self.pu_params = built("hpu")
-        self.hpu = PowerUnit(self.pu_params)
+        self.hpu = PowerUnit(self.pu_params, native=self.native)
         self.drives = [ValveCylinder(built(n), native=self.native) for n in CYLINDERS]
         self.arm_params = built("arm")
-        self.arm = arm_model(self.arm_params)
-        self._lib = self.drives[0]._lib   # the compiled kernels, or None
-        self.load = _LoadODE(sc.load, built("load"))
         x0 = list(sc.initial_strokes(self.trajectory.evaluate(0.0)[0]))
         for i, name in enumerate(POSTURE):
             x0[i] = settings.get("arm", {}).get(name, x0[i])
         self.x0 = tuple(float(a) for a in x0)
+        self.arm = Arm(self.arm_params, x0=self.x0, native=self.native)
+        self.load = _Load(sc.load, built("load"))
         self.ctrl = make_controller(self.controller, built("ctrl"), x_hold=self.x0)
-        # state layout: [hpu(4) | drive_0 | ... | drive_3 | x(4) v(4) | load]
-        n = PowerUnit.n_states
-        self._slices = []
-        for d in self.drives:
-            self._slices.append(slice(n, n + d.n_states))
-            n += d.n_states
-        self._ix = n
-        n += 8
-        self._il = n
-        n += self.load.n_states
-        self.n_states = n
+        self.rates = SystemRates(self.hpu, self.drives, self.arm, self.load)
+        self.n_states = self.rates.n_states
         self._delays = [int(round(d.delay / SAMPLE_TIME)) for d in self.drives]
-        self._u_delayed = [0.0] * 4
-        if self._lib is not None:
-            self._arm_block = self.arm.block(self._lib)
-            self._system = self._lib.system(
-                self._lib.block(self.hpu.kernel_block()), tuple(d._cpar for d in self.drives),
-                self._arm_block, self._lib.block(self.load.block_values()), self.n_states,
-                tuple(sl.start for sl in self._slices), self._ix, self._il, self.load.n_states)
-        elif self.integrator == "radau-c":
-            raise NativeUnavailable("integrator='radau-c' needs the compiled kernels: "
-                                    f"{_native_status()}")
-        if self.integrator is None:
-            self.integrator = "radau-c" if self._lib is not None else "scipy"
-        self.stats = None   # counters of the radau-c solver after a run
-        self._solver = None
+        self.stats = None   # the solver's counters after a run
 
     @property
     def arm_index(self) -> int:
         """Index of the arm's first stroke in the state vector (strokes, then velocities)."""
-        return self._ix
+        return self.rates.ix
 
     # ------------------------------------------------------------------ model
     def initial_state(self) -> np.ndarray:
         """Static equilibrium at the scenario's posture (see module docstring)."""
-        x0 = self.x0
-        km = self.arm.dm.km
-        tool = tool_kernel(km, *x0, 0.0, 0.0, 0.0, 0.0)
-        self.load.initialize(tool)
-        ft = self.load.force(tool, self.load.state_vector())
-        f_hold = holding_forces(x0, ft, self.arm)   # rest: f_cyl + J^T f_tool - G = 0
-        p_s = self.pu_params.p_cmd
+        r = self.rates
         y = np.zeros(self.n_states)
-        for d, sl, x, f in zip(self.drives, self._slices, x0, f_hold, strict=True):
+        y[r.ix:r.ix + 4] = self.x0
+        self.load.initialize()
+        y[r.il:] = self.load.state_vector()
+        tool = r.tool(y)
+        ft = self.load.force(tool, y, r.il)
+        f_hold = self.arm.holding_forces(ft)   # rest: f_cyl + J^T f_tool - G = 0
+        p_s = self.pu_params.p_cmd
+        for d, i0, x, f in zip(self.drives, r.offsets, self.x0, f_hold, strict=True):
             d.initialize(p_s=p_s, x=x, force=f)
-            y[sl] = d.state_vector()
+            y[i0:i0 + d.n_states] = d.state_vector()
         self.hpu.initialize(p_s=p_s, q_load=0.0)
         y[:PowerUnit.n_states] = self.hpu.state_vector()
-        y[self._ix:self._ix + 4] = x0
-        y[self._il:] = self.load.state_vector()
         return y
 
     def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
-        """Time derivative of the whole state with the held (delayed) valve commands: with the
-        compiled kernels :meth:`rhs_compiled` (the same numbers), else the components' Python
-        continuous forms below."""
-        if self._lib is not None:
-            return self.rhs_compiled(y)
-        dy = np.empty_like(y)
-        ix = self._ix
-        xs = y[ix:ix + 4].tolist()
-        vs = y[ix + 4:ix + 8].tolist()
-        p_s = float(y[0])
-        forces = [0.0] * 4
-        q_s = 0.0
-        yl_all = y.tolist()
-        for i, (d, sl) in enumerate(zip(self.drives, self._slices, strict=True)):
-            dy[sl], forces[i], q = d.derivatives_and_outputs(
-                yl_all[sl], self._u_delayed[i], p_s, xs[i], vs[i])
-            q_s += q
-        dy[:4] = self.hpu.derivatives(y[:4].tolist(), q_s)
-        tool = tool_kernel(self.arm.dm.km, *xs, *vs)
-        yl = y[self._il:]
-        ft = self.load.force(tool, yl)
-        dy[ix:ix + 4] = vs
-        dy[ix + 4:ix + 8] = accel_kernel(self.arm, xs, vs, forces, ft)
-        if self.load.n_states:
-            dy[self._il:] = self.load.derivatives(tool, yl)
-        return dy
-
-    def rhs_compiled(self, y: np.ndarray) -> np.ndarray:
-        """:meth:`rhs` evaluated wholly in C (``bh_system_rhs``, the right-hand side of the
-        ``radau-c`` integrator) with the held commands; the same numbers to the last bit."""
-        lib = self._lib
-        if lib is None:
-            raise NativeUnavailable(f"compiled kernels not in use: {_native_status()}")
-        y = np.ascontiguousarray(y, dtype=float)
-        if y.shape != (self.n_states,):
-            raise InputRangeError(f"state must have {self.n_states} values, got {y.shape}")
-        dy = np.empty_like(y)
-        lib.system_set_u(self._system, *self._u_delayed)
-        lib.system_rhs_into(self._system, y.ctypes.data, dy.ctypes.data)
-        return dy
+        """Time derivative of the whole state with the held (delayed) valve commands."""
+        return self.rates.evaluate(y)
 
     def _atol(self) -> np.ndarray:
         tol = self.tolerances
+        r = self.rates
         a = np.empty(self.n_states)
         a[0] = tol.atol_pressure
         a[1:4] = tol.atol_swash
-        for d, sl in zip(self.drives, self._slices, strict=True):
-            a[sl.start:sl.start + d.n_spool] = tol.atol_spool
-            a[sl.start + d.n_spool:sl.stop] = tol.atol_pressure
-        a[self._ix:self._ix + 4] = tol.atol_position
-        a[self._ix + 4:self._ix + 8] = tol.atol_velocity
-        a[self._il:] = self.load.atol(tol.atol_position, tol.atol_velocity)
+        for d, i0 in zip(self.drives, r.offsets, strict=True):
+            a[i0:i0 + d.n_spool] = tol.atol_spool
+            a[i0 + d.n_spool:i0 + d.n_states] = tol.atol_pressure
+        a[r.ix:r.ix + 4] = tol.atol_position
+        a[r.ix + 4:r.ix + 8] = tol.atol_velocity
+        a[r.il:] = self.load.atol(tol.atol_position, tol.atol_velocity)
         return a
 
     # ------------------------------------------------------------------ run
@@ -288,12 +347,17 @@ class ReferenceSimulation:
         y = self.initial_state()
         rec = recorder if recorder is not None else RunResult.empty(
             self.scenario.name, self.controller, "reference", n + 1)
+        rtol = float(self.tolerances.rtol)
         atol = self._atol()
-        self._solver = None
-        integrate = self._integrate if self.integrator == "scipy" else self._integrate_c
+        if not (math.isfinite(rtol) and rtol > 0.0):
+            raise ParameterError(f"rtol must be finite and > 0, got {rtol!r}")
+        if not np.all(np.isfinite(atol) & (atol >= 0.0)):
+            raise ParameterError("every atol must be finite and >= 0")
+        solver = (_Cvode if self.integrator == "cvode" else _Radau)(
+            self.rates, rtol, atol, self.max_steps_per_sample)
         keep = max(self._delays) + 1
         u_hist: deque[list[float]] = deque(maxlen=keep)   # the commands the delays still need
-        h_last = 1e-5
+        commands = self.rates.commands
         error = None
         for k in range(n + 1):
             t = k * SAMPLE_TIME
@@ -306,134 +370,187 @@ class ReferenceSimulation:
                 break
             u_hist.append(u)
             for i, dk in enumerate(self._delays):
-                self._u_delayed[i] = u_hist[-1 - dk][i] if k >= dk else 0.0
+                commands[i] = u_hist[-1 - dk][i] if k >= dk else 0.0
             try:
-                y, h_last = integrate(t, y, atol, h_last)
+                y = solver.advance(t, t + SAMPLE_TIME, y)
             except (SimulationError, ValueError, ArithmeticError) as exc:
                 error = f"reference {self.scenario.name}/{self.controller} at t = {t:.3f} s: {exc}"
                 rec.truncate(k + 1)
                 break
             if progress is not None and k % 100 == 0:
                 progress(k, n)
-        if self.integrator == "radau-c" and self._solver is not None:
-            names = ("nfev", "njev", "nlu", "nstep", "nreject")
-            vals = self._lib.radau_stats(self._solver)
-            self.stats = {k: int(v) for k, v in zip(names, vals, strict=False)}
+        self.stats = solver.stats
         rec.finish(wall_time=time.perf_counter() - wall0, error=error)
         return rec
 
-    def _integrate(self, t: float, y: np.ndarray, atol, h_last: float):
-        t1 = t + SAMPLE_TIME
-        solver = self._solver
-        if solver is None:
-            solver = Radau(self.rhs, t, y, t1, rtol=self.tolerances.rtol, atol=atol,
-                           first_step=min(h_last, SAMPLE_TIME))
-            self._solver = solver
-        else:
-            # continue the one-step method across the sample: the held commands changed, so
-            # the derivative at the start is re-evaluated; step size, Jacobian and its LU
-            # factors carry over
-            solver.t_bound = t1
-            solver.status = "running"
-            solver.f = solver.fun(solver.t, solver.y)
-        while solver.status == "running":
-            msg = solver.step()
-            if solver.status == "failed":
-                raise SimulationError(f"Radau failed: {msg}")
-            if solver.step_size is not None and solver.status == "running":
-                h_last = solver.step_size
-        y = solver.y
-        if not np.all(np.isfinite(y)):
-            raise SimulationError("state became non-finite")
-        return y, max(h_last, 1e-7)
-
-    def _integrate_c(self, t: float, y: np.ndarray, atol, h_last: float):
-        """:meth:`_integrate` with the compiled Radau (``integrator="radau-c"``): one call per
-        sample continues the solver to the boundary with the new held commands."""
-        t1 = t + SAMPLE_TIME
-        lib = self._lib
-        if self._solver is None:
-            rtol = float(self.tolerances.rtol)
-            self._atol_c = np.ascontiguousarray(atol, dtype=float)
-            if not (math.isfinite(rtol) and rtol > 0.0):
-                raise SimulationError(f"rtol must be finite and > 0, got {rtol!r}")
-            if not np.all(np.isfinite(self._atol_c) & (self._atol_c >= 0.0)):
-                raise SimulationError("atol must be finite and >= 0")
-            y0 = np.ascontiguousarray(y, dtype=float)
-            self._solver = lib.radau(self._system, t, y0.ctypes.data, rtol,
-                                     self._atol_c.ctypes.data, min(h_last, SAMPLE_TIME))
-        y_new = np.empty(self.n_states)
-        code, t_end, h = lib.radau_advance(self._solver, t1, *self._u_delayed,
-                                           y_new.ctypes.data, int(self.max_steps_per_sample))
-        if code:
-            reason = _RADAU_FAILURES.get(code, "code {code}").format(
-                code=code, max_steps=self.max_steps_per_sample)
-            raise SimulationError(f"Radau (C) failed at t = {t_end:.9g} s: {reason}")
-        if not np.all(np.isfinite(y_new)):
-            raise SimulationError("state became non-finite")
-        return y_new, max(h, 1e-7)
-
     def _sample(self, k: int, t: float, y: np.ndarray, rec: RunResult) -> list[float]:
-        ix = self._ix
+        r = self.rates
+        ix = r.ix
         xs = y[ix:ix + 4]
         vs = y[ix + 4:ix + 8]
         x_ref, v_ref, a_ref, _ = self.trajectory.evaluate(t)
         dip = self.drives[DIPPER]
-        yd = y[self._slices[DIPPER]]
+        i0 = r.offsets[DIPPER]
+        yd = y[i0:i0 + dip.n_states]
         p_a, p_b = float(yd[-2]), float(yd[-1])
         p_s = float(y[0])
         u = self.ctrl.step(x_ref, v_ref, xs.tolist(), p_a, p_b, p_s)
         f, _, x_v = dip.outputs_from_state(yd.tolist(), p_s)
-        tool = tool_kernel(self.arm.dm.km, *xs.tolist(), *vs.tolist())
-        ft = self.load.force(tool, y[self._il:])
-        q_s = sum(d.outputs_from_state(y[sl].tolist(), p_s)[1]
-                  for d, sl in zip(self.drives, self._slices, strict=True))
+        tool = r.tool(y)
+        ft = self.load.force(tool, y, r.il)
+        q_s = sum(d.outputs_from_state(y[i:i + d.n_states].tolist(), p_s)[1]
+                  for d, i in zip(self.drives, r.offsets, strict=True))
         rec.put(k, t=t, x_ref=x_ref, v_ref=v_ref, a_ref=a_ref, x=xs, v=vs, u=u,
                 p_a=p_a, p_b=p_b, p_s=p_s, x_v=x_v, f_dipper=f, q_supply=q_s,
                 swash=min(max(float(y[1]), 0.0), 1.0), tool=tool[:2], f_tool=ft)
         return [float(a) for a in u]
 
 
-class _LoadODE:
-    """A load of :mod:`components.loads` in the form the monolithic integrator needs."""
+class _Cvode:
+    """CVODE (scikit-sundae) from sample to sample.
 
-    def __init__(self, kind: str, params=None):
-        self.model = make_load(kind, params)
-        self.pallet = isinstance(self.model, PalletLoad)
-        self.n_states = 2 if self.pallet else 0
+    The held commands jump at every sample, and a multistep method must not carry its history
+    across the jump: CVODE is started afresh at each sample's state with the new commands and
+    stopped exactly on the next sample (continued without the restart, it fails within a
+    second of the runs on repeated error-test failures). A restart also makes CVODE ask for a
+    new Jacobian, which by difference quotients costs one right-hand side per state - ten
+    times the cost of the steps themselves. The Jacobian of the state, though, is continuous
+    across the samples (the commands are inputs and do not enter it), so the Jacobian
+    callback here (:meth:`jacobian`) gives the restart the one of the last samples, as a
+    solver that ran on would use it, and computes a fresh one (forward differences, the
+    increments of SUNDIALS' ``cvLsDenseDQJac``) when it is older than
+    :attr:`max_age` samples or when CVODE asks again within a sample (its Newton iteration
+    did not converge). The Jacobian only steers the Newton iteration; the accuracy is the
+    error test's (``tests/test_reference.py``: the runs converge as the tolerances tighten).
+    """
 
-    def initialize(self, tool) -> None:
-        if self.pallet:
-            self.model.set_state((self.model.y_rest, 0.0))
+    #: reuse a Jacobian for restarts over at most this many samples
+    max_age = 20
 
-    def state_vector(self) -> np.ndarray:
-        return np.array(self.model.get_state(), dtype=float)
+    def __init__(self, rates: SystemRates, rtol: float, atol: np.ndarray, max_steps: int):
+        from sksundae.cvode import CVODE
 
-    def force(self, tool, yl) -> tuple[float, float]:
-        if self.pallet:
-            return 0.0, -self.model.tension(tool[1], tool[3], float(yl[0]), float(yl[1]))
-        return self.model.force(*tool)
+        self.rates = rates
+        self.rtol, self.atol = rtol, atol
+        self._failure = None
+        self._jac = None
+        self._jac_sample = -1
+        self._sample = 0
+        self._asked = -1
+        self.stats = {"nfev": 0, "njev": 0, "jacobians": 0, "samples": 0}
+        n = rates.n_states
+        self._dy = np.empty(n)
+        if rates.compiled:
+            def f(y, dy):
+                rates(y, dy)
+        else:
+            def f(y, dy):
+                out = [0.0] * n
+                rates(y.tolist(), out)
+                dy[:] = out
+        self._f = f
 
-    def derivatives(self, tool, yl):
-        return self.model.rhs((float(yl[0]), float(yl[1])), tool[1], tool[3])
+        def rhs(t, y, yp):
+            try:
+                f(y, yp)
+            except Exception as exc:   # reported by advance() with the time
+                self._failure = exc
+                yp[:] = math.nan
 
-    def atol(self, atol_position: float, atol_velocity: float) -> list[float]:
-        return [atol_position, atol_velocity] if self.pallet else []
+        def jac(t, y, yp, JJ):
+            try:
+                JJ[:, :] = self.jacobian(y, yp)
+            except Exception as exc:
+                self._failure = exc
+                JJ[:, :] = math.nan
 
-    def block_values(self) -> list[float]:
-        """The load's block of the compiled continuous form (``bh_load_force`` in kernels.c):
-        the kind (0 none, 1 chain, 2 pallet), then its constants."""
-        m = self.model
-        if self.pallet:
-            p = m.params
-            return [2.0, p.k, p.c, m._L0, m.y_rest, m._cg, p.ground_ramp, p.ground_k, p.mass,
-                    p.g]
-        if isinstance(m, ChainLoad):
-            p = m.params
-            return [1.0, p.density, p.g, p.ground_y, p.length]
-        if type(m) is not NoLoad:
-            raise TypeError(f"no compiled form of the load {type(m).__name__}")
-        return [0.0]
+        self.solver = CVODE(rhs, rtol=rtol, atol=atol, method="BDF", jacfn=jac,
+                            max_num_steps=int(max_steps))
+
+    def jacobian(self, y: np.ndarray, f0: np.ndarray) -> np.ndarray:
+        """The Jacobian CVODE asked for at ``y`` (``f0`` the derivative there), see the class
+        docstring."""
+        fresh = (self._jac is None or self._asked == self._sample
+                 or self._sample - self._jac_sample >= self.max_age)
+        self._asked = self._sample
+        if not fresh:
+            return self._jac
+        n = self.rates.n_states
+        y = np.array(y, dtype=float)
+        f0 = np.array(f0, dtype=float)
+        # cvLsDenseDQJac: sigma_j = max(sqrt(uround) |y_j|, min_inc / ewt_j), with
+        # 1/ewt_j = rtol |y_j| + atol_j
+        weights = self.rtol * np.abs(y) + self.atol
+        sigma = np.maximum(math.sqrt(np.finfo(float).eps) * np.abs(y),
+                           1e-3 * np.finfo(float).eps ** 0.5 * weights)
+        sigma = np.maximum(sigma, np.finfo(float).tiny)
+        J = np.empty((n, n))
+        dy = self._dy
+        for j in range(n):
+            yj = y[j]
+            y[j] = yj + sigma[j]
+            self._f(y, dy)
+            J[:, j] = (dy - f0) / (y[j] - yj)
+            y[j] = yj
+        self._jac = J
+        self._jac_sample = self._sample
+        self.stats["jacobians"] += 1
+        return J
+
+    def advance(self, t0: float, t1: float, y: np.ndarray) -> np.ndarray:
+        self._failure = None
+        self.solver.init_step(t0, y)
+        res = self.solver.step(t1, tstop=t1)
+        self._sample += 1
+        self.stats["nfev"] += int(res.nfev)
+        self.stats["njev"] += int(res.njev)
+        self.stats["samples"] += 1
+        if self._failure is not None:
+            raise SimulationError(f"the right-hand side failed: {self._failure}")
+        if not res.success or res.t != t1:
+            raise SimulationError(f"CVODE stopped at t = {res.t:.9g} s: {res.message}")
+        y = np.array(res.y, dtype=float)
+        if not np.all(np.isfinite(y)):
+            raise SimulationError("state became non-finite")
+        return y
+
+
+class _Radau:
+    """scipy's Radau IIA continued across the samples: the held commands changed, so the
+    derivative at the start is re-evaluated; step size, Jacobian and LU factors carry over."""
+
+    def __init__(self, rates: SystemRates, rtol: float, atol: np.ndarray, max_steps: int):
+        self.rates = rates
+        self.rtol, self.atol, self.max_steps = rtol, atol, max_steps
+        self.solver = None
+        self.stats = {"nfev": 0, "njev": 0, "nlu": 0}
+
+    def advance(self, t0: float, t1: float, y: np.ndarray) -> np.ndarray:
+        from scipy.integrate import Radau
+
+        fun = lambda t, yy: self.rates.evaluate(yy)  # noqa: E731
+        solver = self.solver
+        if solver is None:
+            solver = self.solver = Radau(fun, t0, y, t1, rtol=self.rtol, atol=self.atol,
+                                         first_step=1e-5)
+        else:
+            solver.t_bound = t1
+            solver.status = "running"
+            solver.f = solver.fun(solver.t, solver.y)
+        steps = 0
+        while solver.status == "running":
+            msg = solver.step()
+            steps += 1
+            if solver.status == "failed":
+                raise SimulationError(f"Radau failed: {msg}")
+            if steps > self.max_steps:
+                raise SimulationError(f"more than {self.max_steps} steps in one sample (the "
+                                      "tolerances cannot be met)")
+        self.stats.update(nfev=int(solver.nfev), njev=int(solver.njev), nlu=int(solver.nlu))
+        y = solver.y
+        if not np.all(np.isfinite(y)):
+            raise SimulationError("state became non-finite")
+        return y
 
 
 def run_reference(scenario: str, controller: str, **kwargs) -> RunResult:

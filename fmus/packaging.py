@@ -55,6 +55,9 @@ RUNTIME_REQUIREMENTS = ("numpy>=1.23",)
 #: modules an FMU may import at run time besides its own bundle and the standard library
 ALLOWED_RUNTIME_PACKAGES = frozenset({"numpy"})
 
+#: modules the compiled kernels create in memory (Cython's runtime module; nothing is imported)
+CYTHON_RUNTIME_MODULES = frozenset({"cython_runtime"})
+
 #: roots whose absolute imports are redirected into the private bundle
 BUNDLED_ROOTS = ("components", "fmus", "pythonfmu")
 
@@ -215,21 +218,20 @@ def _c_string(text: str) -> str:
 
 
 def binary_inputs() -> list[Path]:
-    from components import native
-
-    return [NATIVE / "pyfmi2.c", NATIVE / "bootstrap.py", native.SOURCE]
+    return [NATIVE / "pyfmi2.c", NATIVE / "bootstrap.py"]
 
 
-def compile_kernels(dest: Path) -> tuple[Path | None, str]:
-    """Compile the drive and arm kernels (``components/kernels.c``) for the bundles.
+def compile_kernels(dest: Path) -> tuple[list[Path] | None, str]:
+    """Compile the kernels of ``components/kernels`` (Cython, :mod:`components.native`) into
+    the folder ``dest`` for the bundles.
 
-    Returns ``(dest, "")``, or ``(None, reason)`` when they cannot be compiled here (no Python
-    headers, say): the FMUs then run the same physics in Python, only slower.
+    Returns ``(paths, "")``, or ``(None, reason)`` when they cannot be compiled here (no Cython
+    or no Python headers, say): the FMUs then run the same physics in Python, only slower.
     """
     from components import native
 
     try:
-        return native.compile_library(Path(dest)), ""
+        return native.compile_kernels(Path(dest)), ""
     except RuntimeError as exc:
         return None, str(exc)
 
@@ -283,7 +285,8 @@ def _describe(resources: Path, package: str, module: str, cls: str, fmu_type: st
     doc = json.loads(proc.stdout.strip().splitlines()[-1])
     stdlib = set(sys.stdlib_module_names)
     outside = [m for m in doc["loaded"] if m != package and m not in stdlib
-               and m not in ALLOWED_RUNTIME_PACKAGES and not m.startswith("_")]
+               and m not in ALLOWED_RUNTIME_PACKAGES and m not in CYTHON_RUNTIME_MODULES
+               and not m.startswith("_")]
     if outside:
         raise PackagingError(
             f"{fmu_type}: the FMU imports {', '.join(outside)} at run time; allowed are the "
@@ -371,6 +374,9 @@ def inputs_digest(fmu_type: str, wrapper: Path, runtime: PythonRuntime,
     for f in [*binary_inputs(), Path(__file__)]:
         h.update(f.name.encode())
         h.update(f.read_bytes())
+    from components import native
+
+    h.update(native.digest().encode())   # the compiled kernels: .pxd files, Cython, flags
     h.update(json.dumps([CAPABILITIES, RUNTIME_REQUIREMENTS, REQUIRES_PYTHON,
                          runtime.__dict__, dist_version("pythonfmu")],
                         sort_keys=True).encode())
@@ -379,13 +385,13 @@ def inputs_digest(fmu_type: str, wrapper: Path, runtime: PythonRuntime,
 
 def package_fmu(fmu_type: str, wrapper: Path, cls: str, dest: Path, binary: Path,
                 runtime: PythonRuntime | None = None, digest: str | None = None,
-                extra: tuple[Path, ...] = (), kernels: Path | None = None) -> Path:
+                extra: tuple[Path, ...] = (), kernels: list[Path] | None = None) -> Path:
     """Write the FMU ``dest`` for the slave class ``cls`` of the wrapper file ``wrapper``.
 
     ``binary`` is the compiled :func:`compile_binary` library (the same for every FMU type);
     ``extra`` are further wrapper modules of ``fmus/`` that ``wrapper`` imports; ``kernels`` the
-    compiled :func:`compile_kernels` module, put into the bundle's ``components`` (without it
-    the FMU runs its Python kernels).
+    compiled :func:`compile_kernels` modules, put into the bundle's
+    ``components/kernels/compiled`` (without them the FMU runs its Python kernels).
     """
     runtime = runtime or PythonRuntime.current()
     wrapper = Path(wrapper).resolve()
@@ -405,9 +411,10 @@ def package_fmu(fmu_type: str, wrapper: Path, cls: str, dest: Path, binary: Path
             target.write_text(rewrite_imports(src.read_text(), package, str(src)))
             modules.append(_module_name(rel))
         if kernels is not None:
-            from components import native
-
-            shutil.copyfile(kernels, pkg / "components" / native.LIBRARY)
+            compiled = pkg / "components" / "kernels" / "compiled"
+            compiled.mkdir(parents=True, exist_ok=True)
+            for path in kernels:
+                shutil.copyfile(path, compiled / Path(path).name)
         (pkg / "fmus" / "__init__.py").write_text('"""The FMU\'s slave and its base."""\n')
         modules.append("fmus")
         (pkg / "__init__.py").write_text(_package_init(package, fmu_type, sorted(modules)))

@@ -78,17 +78,17 @@ SPREAD = load_spread()
 
 # Runs where the co-simulation at its default 1 ms differs from the reference by more than the
 # reference's own spread, and the measured differences they are held to instead (python -m cosim
-# agreement and python -m cosim convergence; README, "Co-simulation against the reference"). The
-# convergence study shows what each is: abrupt/P's friction-limited stop after 16 s is the
-# coupling's - 0.171 mm at 1 ms, 0.024 mm (agreeing) at 0.5 ms, 0.009 mm at 0.125 ms; the three
-# 3SMC runs' dipper paths move by 0.26-0.94 mm whatever the physics step (1 to 1/8 ms) while the
-# energy the coupling creates falls at first order: the switching law's chattering takes another,
-# equally valid path on any perturbation, and at 1/8 ms its RMS error agrees within 2 %.
+# agreement and python -m cosim convergence; docs/results.md, "Co-simulation against the
+# reference"). The convergence study shows what each is: abrupt/P's friction-limited stop after
+# 16 s is the coupling's - 0.171 mm at 1 ms, agreeing at 0.5 ms; the 3SMC runs' dipper paths move
+# by tenths of a millimetre whatever the physics step (1 to 1/8 ms) while the energy the coupling
+# creates falls at first order: the switching law's chattering takes another, equally valid path
+# on any perturbation. progressive/3SMC agrees with the CVODE reference (0.327 mm against its
+# spread of 0.358 mm).
 MEASURED = {   # run: (RMS difference, peak difference, position RMS difference in m) at 1 ms
-    ("acceleration", "3smc"): (0.057, 0.097, 0.71e-3),
-    ("progressive", "3smc"): (0.013, 0.013, 0.40e-3),
+    ("acceleration", "3smc"): (0.013, 0.063, 0.741e-3),
     ("abrupt", "p"): (0.0, 0.002, 0.171e-3),
-    ("abrupt", "3smc"): (0.032, 0.079, 0.53e-3),
+    ("abrupt", "3smc"): (0.035, 0.042, 0.608e-3),
 }
 MARGIN = 1.5
 """How far a held run may move from its measured difference before the test says so (the

@@ -1,4 +1,4 @@
-"""The compiled kernels (components/kernels.c) against the Python kernels they transcribe.
+"""The kernels of components/kernels compiled by Cython against the same files interpreted.
 
 The claim is strong: the same numbers to the last bit, not "close". Every comparison here is
 ``==`` on floats, over long runs that visit every branch of the kernels (command reversals and
@@ -35,13 +35,57 @@ from components.power_unit import PowerUnit
 
 ROOT = Path(__file__).resolve().parents[1]
 
-needs_kernels = pytest.mark.skipif(native.library() is None, reason=native.status())
+needs_kernels = pytest.mark.skipif(native.compiled("hydraulics") is None,
+                                   reason=native.status())
+
+PY = {name: native.kernels(name, False) for name in native.KERNELS}
 
 
 def test_the_kernels_compile_without_warnings(tmp_path):
-    path = native.compile_library(tmp_path / native.LIBRARY, ("-Werror",))
-    module = native._open(path)
-    assert module.abi_version() == native.ABI_VERSION
+    paths = native.compile_kernels(tmp_path, ("-Werror",))
+    assert [p.name for p in paths] == [f"{n}{native.SUFFIX}" for n in native.KERNELS]
+    for name, path in zip(native.KERNELS, paths, strict=True):
+        module = native.open_module(name, path)
+        assert native.is_compiled(module) and not native.is_compiled(PY[name])
+        # the Python form keeps its name: the compiled module does not take its place
+        assert sys.modules[f"components.kernels.{name}"] is PY[name]
+        # the compiled module's public names are the Python form's (the C-only helpers are not
+        # public), with the same kinds
+        public = {n for n in dir(module) if not n.startswith("_") and n != "math"}
+        assert len(public) > 10 and public <= set(dir(PY[name]))
+        for n in public:
+            assert isinstance(getattr(module, n), type) == isinstance(getattr(PY[name], n), type)
+
+
+@needs_kernels
+@pytest.mark.parametrize("form", ["python", "compiled"])
+def test_records_are_typed_and_checked(form):
+    """Constants are records with named fields, made in one place; the wrong record, or a
+    block of the wrong size, is an error that names it."""
+    h = native.kernels("hydraulics", form == "compiled")
+    m = native.kernels("mechanics", form == "compiled")
+    d = ValveCylinder("dipper", native=form == "compiled")
+    c = d.constants
+    assert isinstance(c, h.DriveConstants) and c.aa == d.area_a and c.ka == d.orifice.k_a
+    with pytest.raises(ValueError, match="DriveConstants: a needs 9 and b 3 values"):
+        h.DriveConstants(*[1.0] * 15, c.fluid, True, 1, [0.0] * 4, [0.0] * 3)
+    with pytest.raises(TypeError, match="fluid must be FluidConstants"):
+        h.DriveConstants(*[1.0] * 15, 2.0, True, 1, [0.0] * 9, [0.0] * 3)
+    with pytest.raises(ValueError, match="ArmConstants: kinematics needs 22"):
+        m.ArmConstants([0.0] * 21, [0.0] * 19, [(0.0,) * 5] * 4, [(0.0,) * 5] * 4,
+                       [(0.0, 1.0)] * 4, 1.7)
+    arm = Arm(native=form == "compiled")
+    spool = h.SpoolStep(1, 1e-3, [0.0] * 9, [0.0] * 3)
+    if form == "compiled":   # the compiled kernels check the type of every record
+        with pytest.raises(TypeError, match="DriveConstants"):
+            h.drive_step(arm.constants, spool, 0.0, 0.0, 0.0, 1e5, 1e5, 0.0, None, 1e7,
+                         0.1, 0.0)
+        with pytest.raises(TypeError, match="ArmConstants"):
+            m.terms(c, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.0, 0.0, m.Terms())
+    else:                    # the interpreted ones fail on the missing field, by its name
+        with pytest.raises(AttributeError, match="'ArmConstants' object has no attribute"):
+            h.drive_step(arm.constants, spool, 0.0, 0.0, 0.0, 1e5, 1e5, 0.0, None, 1e7,
+                         0.1, 0.0)
 
 
 # ---------------------------------------------------------------------- drives
@@ -102,22 +146,23 @@ def test_drive_state_round_trips_between_the_kernels():
 
 
 @needs_kernels
-def test_drive_derivatives_are_bit_identical():
-    lib = native.library()
+def test_drive_and_power_unit_derivatives_are_bit_identical():
     rnd = random.Random(5)
     for name in CYLINDERS:
-        d = ValveCylinder(name, native=True)
+        a, b = ValveCylinder(name, native=False), ValveCylinder(name, native=True)
         for _ in range(2000):
-            y = [rnd.uniform(-120.0, 120.0) for _ in range(d.n_spool)]
+            y = [rnd.uniform(-120.0, 120.0) for _ in range(a.n_spool)]
             y[0] = rnd.choice([y[0], 0.0, 0.5])
             y += [rnd.uniform(-5e5, 300e5), rnd.uniform(-5e5, 300e5)]
             args = (rnd.uniform(-100, 100), rnd.uniform(0, 210e5),
-                    rnd.uniform(-0.01, d.stroke + 0.01), rnd.uniform(-1, 1))
-            dy_py, f_py, q_py = d.derivatives_and_outputs(y, *args)
-            yc = np.array(y)
-            dy = np.empty_like(yc)
-            f, q = lib.drive_derivatives_into(d._cpar, yc.ctypes.data, *args, dy.ctypes.data)
-            assert dy.tolist() == dy_py and (f, q) == (f_py, q_py)
+                    rnd.uniform(-0.01, a.stroke + 0.01), rnd.uniform(-1, 1))
+            assert a.derivatives_and_outputs(y, *args) == b.derivatives_and_outputs(y, *args)
+    a, b = PowerUnit(native=False), PowerUnit(native=True)
+    for _ in range(2000):
+        y = [rnd.uniform(-1e5, 300e5), rnd.uniform(-0.2, 1.2), rnd.uniform(-50, 50),
+             rnd.choice([rnd.uniform(-0.1, 1.1), 0.0, 1.0])]
+        q = rnd.uniform(-2e-3, 5e-3)
+        assert a.derivatives(y, q) == b.derivatives(y, q)
 
 
 # ---------------------------------------------------------------------- arm
@@ -165,21 +210,27 @@ def test_a_non_finite_arm_step_is_refused_alike():
 
 
 @needs_kernels
-def test_arm_accelerations_and_tool_point_are_bit_identical():
-    lib = native.library()
+def test_arm_terms_accelerations_and_tool_point_are_bit_identical():
     am = arm_model(ArmParams())
-    block = am.block(lib)
+    forms = (PY["mechanics"], native.compiled("mechanics"))
+    consts = [am.constants(k) for k in forms]
     rnd = random.Random(7)
     for _ in range(3000):
         x = [rnd.uniform(lo - 0.002, hi + 0.002) for lo, hi in am.valid]
         v = [rnd.uniform(-0.5, 0.5) for _ in range(4)]
         f = [rnd.uniform(-2e5, 2e5) for _ in range(4)]
         ft = (rnd.uniform(-1e4, 1e4), rnd.uniform(-1e4, 1e4))
-        xv = np.array(x + v)
-        acc = np.empty(4)
-        lib.arm_accel_into(block, xv.ctypes.data, *f, *ft, acc.ctypes.data)
-        assert tuple(acc.tolist()) == accel_kernel(am, x, v, f, ft)
-        assert lib.tool_into(block, xv.ctypes.data) == tool_kernel(am.dm.km, *x, *v)
+        acc = [accel_kernel(am, x, v, f, ft, kernel=k) for k in forms]
+        assert acc[0] == acc[1]
+        terms = []
+        for k, c in zip(forms, consts, strict=True):
+            T = k.Terms()
+            k.terms(c, *x, *v, T)
+            terms.append([list(getattr(T, n)) for n in ("jm", "jb", "ab", "yb", "ang", "jt",
+                                                         "M", "h", "G")]
+                         + [k.tool(c, *x, *v, T), k.potential(c, *x, T)])
+        assert terms[0] == terms[1]
+        assert terms[0][-2] == tool_kernel(am.dm.km, *x, *v)
 
 
 # ---------------------------------------------------------------------- power unit
@@ -214,8 +265,8 @@ def test_power_unit_steps_are_bit_identical():
 def test_reference_runs_are_bit_identical():
     from cosim.reference import ReferenceSimulation
 
-    runs = [ReferenceSimulation("abrupt", "3smc", duration=0.15, native=n,
-                                integrator="scipy").run() for n in (False, True)]
+    runs = [ReferenceSimulation("abrupt", "3smc", duration=0.15, native=n).run()
+            for n in (False, True)]
     assert not runs[0].error and not runs[1].error
     for key, col in runs[0].data.items():
         assert np.array_equal(col, runs[1].data[key], equal_nan=True), key
@@ -240,7 +291,7 @@ def _rezip(src: Path, dest: Path, replace=None) -> Path:
     """``src`` rewritten with the compiled kernels dropped (``replace=None``) or replaced."""
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
         for item in zin.infolist():
-            if item.filename.endswith(native.LIBRARY):
+            if item.filename.endswith(native.SUFFIX):
                 if replace is not None:
                     zout.writestr(item, replace)
                 continue
@@ -263,7 +314,10 @@ def test_an_fmu_without_or_with_a_broken_compiled_module_runs_its_python_kernels
                                                                                   tmp_path):
     fmu = built.fmus["DipperDrive"]
     with zipfile.ZipFile(fmu) as z:
-        assert any(n.endswith(native.LIBRARY) for n in z.namelist())
+        bundled = [n for n in z.namelist() if n.endswith(native.SUFFIX)]
+        assert sorted(Path(n).name for n in bundled) == sorted(
+            f"{k}{native.SUFFIX}" for k in native.KERNELS)
+        assert all("/components/kernels/compiled/" in n for n in bundled)
     variants = {"bundled": fmu,
                 "missing": _rezip(fmu, tmp_path / "missing.fmu"),
                 "broken": _rezip(fmu, tmp_path / "broken.fmu", b"\x7fELF not a library")}
@@ -297,13 +351,32 @@ def test_without_a_compiler_the_python_kernels_run(tmp_path):
     proc = _status(tmp_path, CC="false")
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
-    assert doc["native"] is False and "compiling kernels.c failed" in doc["status"]
+    assert doc["native"] is False
+    assert "compiling kernels/hydraulics.py's C failed" in doc["status"]
+
+
+def test_without_cython_the_python_kernels_run(tmp_path):
+    """Cython is a build-time tool: where it cannot be imported, the Python kernels run."""
+    fake = tmp_path / "no-cython"
+    (fake / "Cython").mkdir(parents=True)
+    (fake / "Cython" / "__init__.py").write_text("raise ImportError('no Cython here')\n")
+    proc = _status(tmp_path, PYTHONPATH=os.pathsep.join([str(fake), str(ROOT)]))
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc == {"native": False,
+                   "status": "Python kernels: Cython is not installed (pip install cython)"}
+
+
+def test_a_python_older_than_the_stable_abi_gets_the_python_kernels(monkeypatch):
+    monkeypatch.setattr(native, "LIMITED_API", (9, 99))
+    with pytest.raises(RuntimeError, match="need CPython 9.99 or later"):
+        native.compile_kernels(Path("unused"))
 
 
 def test_required_kernels_that_cannot_be_built_are_an_error_that_says_why(tmp_path):
     proc = _status(tmp_path, CC="false", BACKHOE_NATIVE="1")
     assert proc.returncode != 0
-    assert "NativeUnavailable" in proc.stderr and "compiling kernels.c failed" in proc.stderr
+    assert "NativeUnavailable" in proc.stderr and "C failed" in proc.stderr
 
 
 def test_native_0_selects_the_python_kernels_and_a_bad_value_is_named(tmp_path):
@@ -319,7 +392,10 @@ def test_compiled_on_first_use_into_the_cache(tmp_path):
     proc = _status(tmp_path)
     doc = json.loads(proc.stdout)
     assert doc["native"] is True
-    assert str(tmp_path / "kernels" / native.digest() / native.LIBRARY) in doc["status"]
+    folder = tmp_path / "kernels" / native.digest()
+    assert str(folder) in doc["status"]
+    assert sorted(p.name for p in folder.iterdir()) == sorted(
+        f"{k}{native.SUFFIX}" for k in native.KERNELS)
 
 
 def test_explicit_native_true_without_kernels_is_refused(monkeypatch):
@@ -340,8 +416,11 @@ def test_a_build_without_python_headers_makes_python_fmus_and_rebuilds_them_late
     build_all(tmp_path / "b", quiet=True)
     assert "no Python headers" in capsys.readouterr().err
     with zipfile.ZipFile(tmp_path / "b" / "DipperDrive.fmu") as z:
-        assert not any(n.endswith(native.LIBRARY) for n in z.namelist())
+        assert not any(n.endswith(native.SUFFIX) for n in z.namelist())
     monkeypatch.undo()
     build_all(tmp_path / "b", quiet=True)   # now with headers: rebuilt with the kernels
     with zipfile.ZipFile(tmp_path / "b" / "DipperDrive.fmu") as z:
-        assert any(n.endswith(native.LIBRARY) for n in z.namelist())
+        bundled = [n for n in z.namelist() if n.endswith(native.SUFFIX)]
+        assert sorted(Path(n).name for n in bundled) == sorted(
+            f"{k}{native.SUFFIX}" for k in native.KERNELS)
+        assert all("/components/kernels/compiled/" in n for n in bundled)

@@ -32,10 +32,10 @@ def test_starts_in_static_equilibrium(scenario):
     assert np.max(np.abs(res.data["p_s"][early] - res.data["p_s"][0])) < 0.1e5
 
 
-@pytest.mark.parametrize("integrator", ["radau-c", "scipy"])
+@pytest.mark.parametrize("integrator", ["cvode", "scipy"])
 def test_reference_is_converged(integrator):
     """Tightening every tolerance 10x changes the dipper position by < 1 um RMS, with the
-    compiled Radau (the default) and with scipy's (the fallback)."""
+    CVODE (the default) and with scipy's Radau (the alternative)."""
     runs = []
     for factor in (1.0, 10.0):
         sim = ReferenceSimulation("progressive", "vff-pi-hp", duration=1.0,

@@ -30,124 +30,29 @@ cylinder forces that hold the arm at rest; the boom's is negative (tension), as 
 
 from __future__ import annotations
 
-import math
-from functools import lru_cache
-
 import numpy as np
 
+from ..kernels import mechanics as _k
 from ..parameters.mechanics import ArmParams
-from .kinematics import KinematicModel, check_strokes, joint_maps, kinematic_model
-
-
-class DynamicModel:
-    """Constants of the dynamics precomputed from :class:`ArmParams` (plain floats)."""
-
-    def __init__(self, params: ArmParams):
-        m = params.mass
-        self.params = params
-        self.km: KinematicModel = kinematic_model(params)
-        self.m1, self.m2, self.m3, self.m4 = m.m1, m.m2, m.m3, m.m4
-        self.u1 = params.geometry.O0O1 + m.cm1_x
-        self.w1 = m.cm1_y
-        self.cm2 = m.cm2_z
-        self.cm3x, self.cm3y = m.cm3_x, m.cm3_y
-        self.cx = (m.cm4_x0, m.cm4_x1, m.cm4_x2)
-        self.cy = (m.cm4_y0, m.cm4_y1, m.cm4_y2)
-        self.I1, self.I23, self.I4 = m.I1, m.I2 + m.I3, m.I4
-        self.g = m.g
-
-
-@lru_cache(maxsize=16)
-def dynamic_model(params: ArmParams) -> DynamicModel:
-    """Cached :class:`DynamicModel` for a parameter set."""
-    return DynamicModel(params)
+from .constants import DynamicModel, arm_constants, dynamic_model
+from .kinematics import check_strokes, joint_maps
 
 
 def _points(dm: DynamicModel, x0, x1, x2, x3, v0, v1, v2, v3):
-    """Jacobian columns, bias accelerations and heights of the four centres of mass and O4.
+    """Jacobian columns, bias accelerations and heights of the four centres of mass and the
+    tool Jacobian (:func:`components.kernels.mechanics.bodies`).
 
     Returns ``(bodies, ang, tool)`` where ``bodies`` is a list of ``(m, cols, ax, ay, y)`` with
     ``cols`` four ``(jx, jy)`` pairs, ``ang`` is ``(t1, t2, t4, ab1, ab2, ab4)`` (angular
-    Jacobian entries and bias angular accelerations) and ``tool`` is ``(cols, ax, ay, px, py)``.
+    Jacobian entries and bias angular accelerations) and ``tool`` is ``(cols,)``.
     """
-    km = dm.km
-    th1, t1, t1d, th2, t2, t2d, d3, th4, t4, t4d = joint_maps(km, x0, x1, x2, x3)
-    p2 = th1 + th2
-    p4 = p2 + th4
-    c1, s1 = math.cos(th1), math.sin(th1)
-    c2, s2 = math.cos(p2), math.sin(p2)
-    c4, s4 = math.cos(p4), math.sin(p4)
-    w1 = t1 * v0
-    w2 = w1 + t2 * v1
-    w4 = w2 + t4 * v3
-    ab1 = t1d * v0 * v0
-    ab2 = ab1 + t2d * v1 * v1
-    ab4 = ab2 + t4d * v3 * v3
-    w1s, w2s, w4s = w1 * w1, w2 * w2, w4 * w4
-    a1 = km.a1
-    a4 = km.a4
-
-    # O1 = a1 e1: d/dphi1 and bias acceleration
-    o1x, o1y = -a1 * s1, a1 * c1          # a1 n1
-    o1ax = -a1 * w1s * c1 + a1 * ab1 * (-s1)
-    o1ay = -a1 * w1s * s1 + a1 * ab1 * c1
-
-    # body 1: u1 e1 + w1 n1
-    u, w = dm.u1, dm.w1
-    P1x, P1y = -u * s1 - w * c1, u * c1 - w * s1
-    ae, an = -u * w1s - w * ab1, u * ab1 - w * w1s
-    b1 = (dm.m1, ((P1x * t1, P1y * t1), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)),
-          ae * c1 - an * s1, ae * s1 + an * c1, u * s1 + w * c1)
-
-    # body 2: O1 - cm2 n2
-    k = dm.cm2
-    P2x, P2y = k * c2, k * s2             # cm2 e2
-    ae, an = k * ab2, k * w2s
-    b2 = (dm.m2, (((o1x + P2x) * t1, (o1y + P2y) * t1), (P2x * t2, P2y * t2),
-                  (0.0, 0.0), (0.0, 0.0)),
-          o1ax + ae * c2 - an * s2, o1ay + ae * s2 + an * c2, a1 * s1 - k * c2)
-
-    # body 3: O1 + cm3x e2 + (cm3y - d3) n2
-    u, w = dm.cm3x, dm.cm3y - d3
-    P2x, P2y = -u * s2 - w * c2, u * c2 - w * s2
-    ae = -u * w2s + 2.0 * v2 * w2 - w * ab2
-    an = u * ab2 - w * w2s
-    b3 = (dm.m3, (((o1x + P2x) * t1, (o1y + P2y) * t1), (P2x * t2, P2y * t2), (s2, -c2),
-                  (0.0, 0.0)),
-          o1ax + ae * c2 - an * s2, o1ay + ae * s2 + an * c2, a1 * s1 + u * s2 + w * c2)
-
-    # O3 = O1 - d3 n2
-    q2x, q2y = d3 * c2, d3 * s2           # d/dphi2 = d3 e2
-    ae, an = 2.0 * v2 * w2 + d3 * ab2, d3 * w2s
-    o3ax = o1ax + ae * c2 - an * s2
-    o3ay = o1ay + ae * s2 + an * c2
-    o3x, o3y = a1 * c1 + d3 * s2, a1 * s1 - d3 * c2
-
-    # body 4: O3 + (a4 + cx) e4 + cy n4, cx, cy polynomials in x3 (eq. A.15)
-    cx0, cx1, cx2 = dm.cx
-    cy0, cy1, cy2 = dm.cy
-    cx = cx0 + (cx1 + cx2 * x3) * x3
-    cy = cy0 + (cy1 + cy2 * x3) * x3
-    cxp, cyp = cx1 + 2.0 * cx2 * x3, cy1 + 2.0 * cy2 * x3
-    cxpp, cypp = 2.0 * cx2, 2.0 * cy2
-    u, w = a4 + cx, cy
-    P4x, P4y = -u * s4 - w * c4, u * c4 - w * s4
-    L4x, L4y = cxp * c4 - cyp * s4, cxp * s4 + cyp * c4
-    vv = v3 * v3
-    ae = cxpp * vv - u * w4s - 2.0 * cyp * v3 * w4 - w * ab4
-    an = cypp * vv + 2.0 * cxp * v3 * w4 + u * ab4 - w * w4s
-    b4 = (dm.m4, (((o1x + q2x + P4x) * t1, (o1y + q2y + P4y) * t1),
-                  ((q2x + P4x) * t2, (q2y + P4y) * t2), (s2, -c2),
-                  (P4x * t4 + L4x, P4y * t4 + L4y)),
-          o3ax + ae * c4 - an * s4, o3ay + ae * s4 + an * c4, o3y + u * s4 + w * c4)
-
-    # tool point O4 = O3 + a4 e4
-    P4x, P4y = -a4 * s4, a4 * c4
-    ae, an = -a4 * w4s, a4 * ab4
-    tool = ((((o1x + q2x + P4x) * t1, (o1y + q2y + P4y) * t1),
-             ((q2x + P4x) * t2, (q2y + P4y) * t2), (s2, -c2), (P4x * t4, P4y * t4)),
-            o3ax + ae * c4 - an * s4, o3ay + ae * s4 + an * c4, o3x + a4 * c4, o3y + a4 * s4)
-    return (b1, b2, b3, b4), (t1, t2, t4, ab1, ab2, ab4), tool
+    T = _k.Terms()
+    _k.bodies(arm_constants(dm.params), x0, x1, x2, x3, v0, v1, v2, v3, T)
+    jb, ab, yb, jt = T.jb, T.ab, T.yb, T.jt
+    masses = (dm.m1, dm.m2, dm.m3, dm.m4)
+    out = tuple((masses[b], tuple((jb[8 * b + 2 * j], jb[8 * b + 2 * j + 1]) for j in range(4)),
+                 ab[2 * b], ab[2 * b + 1], yb[b]) for b in range(4))
+    return out, tuple(T.ang), (tuple((jt[2 * j], jt[2 * j + 1]) for j in range(4)),)
 
 
 def terms_reference(dm: DynamicModel, x0, x1, x2, x3, v0, v1, v2, v3):
@@ -189,55 +94,21 @@ def terms_reference(dm: DynamicModel, x0, x1, x2, x3, v0, v1, v2, v3):
 def terms(dm: DynamicModel, x0, x1, x2, x3, v0, v1, v2, v3):
     """Cylinder-space ``M`` (4x4 nested lists), ``h`` and ``G`` (lists) and the tool Jacobian.
 
-    Unchecked kernel. Returns ``(M, h, G, jt)`` with ``jt`` the tool-point Jacobian columns
-    ``((dx/dx_j, dy/dx_j) for j in 0..3)``. The sums over links of :func:`terms_reference`
-    written out with the sparsity of the Jacobians (link k moves with strokes 0..k only).
+    Unchecked kernel (:func:`components.kernels.mechanics.terms`). Returns ``(M, h, G, jt)``
+    with ``jt`` the tool-point Jacobian columns ``((dx/dx_j, dy/dx_j) for j in 0..3)``: the sums
+    over links of :func:`terms_reference` written out with the sparsity of the Jacobians (link
+    k moves with strokes 0..k only).
     """
-    (b1, b2, b3, b4), (t1, t2, t4, ab1, ab2, ab4), tool = _points(dm, x0, x1, x2, x3,
-                                                                  v0, v1, v2, v3)
-    m1, ((a0x, a0y), _, _, _), e1x, e1y, _ = b1
-    m2, ((b0x, b0y), (b1x, b1y), _, _), e2x, e2y, _ = b2
-    m3, ((c0x, c0y), (c1x, c1y), (c2x, c2y), _), e3x, e3y, _ = b3
-    m4, ((d0x, d0y), (d1x, d1y), (d2x, d2y), (d3x, d3y)), e4x, e4y, _ = b4
-    I1, I23, I4 = dm.I1, dm.I23, dm.I4
-    I234 = I23 + I4
-    g = dm.g
-    M00 = (m1 * (a0x * a0x + a0y * a0y) + m2 * (b0x * b0x + b0y * b0y)
-           + m3 * (c0x * c0x + c0y * c0y) + m4 * (d0x * d0x + d0y * d0y)
-           + (I1 + I234) * t1 * t1)
-    M01 = (m2 * (b0x * b1x + b0y * b1y) + m3 * (c0x * c1x + c0y * c1y)
-           + m4 * (d0x * d1x + d0y * d1y) + I234 * t1 * t2)
-    M02 = m3 * (c0x * c2x + c0y * c2y) + m4 * (d0x * d2x + d0y * d2y)
-    M03 = m4 * (d0x * d3x + d0y * d3y) + I4 * t1 * t4
-    M11 = (m2 * (b1x * b1x + b1y * b1y) + m3 * (c1x * c1x + c1y * c1y)
-           + m4 * (d1x * d1x + d1y * d1y) + I234 * t2 * t2)
-    M12 = m3 * (c1x * c2x + c1y * c2y) + m4 * (d1x * d2x + d1y * d2y)
-    M13 = m4 * (d1x * d3x + d1y * d3y) + I4 * t2 * t4
-    M22 = m3 * (c2x * c2x + c2y * c2y) + m4 * (d2x * d2x + d2y * d2y)
-    M23 = m4 * (d2x * d3x + d2y * d3y)
-    M33 = m4 * (d3x * d3x + d3y * d3y) + I4 * t4 * t4
-    i4a = I4 * ab4
-    i234a = I23 * ab2 + i4a
-    h0 = (m1 * (a0x * e1x + a0y * e1y) + m2 * (b0x * e2x + b0y * e2y)
-          + m3 * (c0x * e3x + c0y * e3y) + m4 * (d0x * e4x + d0y * e4y)
-          + t1 * (I1 * ab1 + i234a))
-    h1 = (m2 * (b1x * e2x + b1y * e2y) + m3 * (c1x * e3x + c1y * e3y)
-          + m4 * (d1x * e4x + d1y * e4y) + t2 * i234a)
-    h2 = m3 * (c2x * e3x + c2y * e3y) + m4 * (d2x * e4x + d2y * e4y)
-    h3 = m4 * (d3x * e4x + d3y * e4y) + t4 * i4a
-    G = [g * (m1 * a0y + m2 * b0y + m3 * c0y + m4 * d0y),
-         g * (m2 * b1y + m3 * c1y + m4 * d1y),
-         g * (m3 * c2y + m4 * d2y),
-         g * m4 * d3y]
-    M = [[M00, M01, M02, M03], [M01, M11, M12, M13], [M02, M12, M22, M23],
-         [M03, M13, M23, M33]]
-    return M, [h0, h1, h2, h3], G, tool[0]
+    T = _k.Terms()
+    _k.terms(arm_constants(dm.params), x0, x1, x2, x3, v0, v1, v2, v3, T)
+    M, jt = T.M, T.jt
+    return ([M[4 * i:4 * i + 4] for i in range(4)], list(T.h), list(T.G),
+            tuple((jt[2 * j], jt[2 * j + 1]) for j in range(4)))
 
 
 def potential_energy(dm: DynamicModel, x0, x1, x2, x3) -> float:
     """Gravitational potential ``P = g sum m_b y_cb`` (J), eq. 2.18, zero at the height of O0."""
-    bodies, _, _ = _points(dm, x0, x1, x2, x3, 0.0, 0.0, 0.0, 0.0)
-    return dm.g * sum(b[0] * b[4] for b in bodies)
+    return _k.potential(arm_constants(dm.params), x0, x1, x2, x3, _k.Terms())
 
 
 def kinetic_energy(dm: DynamicModel, x, v) -> float:

@@ -12,26 +12,14 @@ step.
 
 from __future__ import annotations
 
+from ..kernels.mechanics import end_stop as _end_stop
+
 
 def end_stop_kernel(x: float, v: float, lo: float, hi: float, k: float, c: float,
                     ramp: float = 5e-4):
     """End-stop force (N, positive extending) and the engaged ``(k, c)`` (zeros when free).
 
     The damping ramps in over the first ``ramp`` (m) of penetration: the force is continuous in
-    ``x`` and ``v`` at contact and at release.
+    ``x`` and ``v`` at contact and at release (:func:`components.kernels.mechanics.end_stop`).
     """
-    if x < lo:
-        p = lo - x
-        ce = c if p >= ramp else c * p / ramp
-        f = k * p - ce * v
-        if f > 0.0:
-            return f, k, ce
-        return 0.0, k, 0.0
-    if x > hi:
-        p = x - hi
-        ce = c if p >= ramp else c * p / ramp
-        f = k * p + ce * v
-        if f > 0.0:
-            return -f, k, ce
-        return 0.0, k, 0.0
-    return 0.0, 0.0, 0.0
+    return _end_stop(x, v, lo, hi, k, c, ramp)

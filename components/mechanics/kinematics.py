@@ -25,7 +25,8 @@ coordinates are ``q = (theta1, theta2, d3, theta4)`` (rad, rad, m, rad), anti-cl
   disagree (docs/model-notes.md, eq. A.25); the tests check chain vs. printed polynomial near full
   retraction (< 0.06 rad for d4 < 1.30 m) and the chain's theta4 range against Figure A.16.
   The hot loop evaluates the same chain with its first and second derivatives propagated
-  analytically through every acos/sqrt/cos (:func:`_bucket_jet`), so value and derivatives are
+  analytically through every acos/sqrt/cos
+  (:func:`components.kernels.mechanics.bucket_jet`), so value and derivatives are
   exactly consistent and the dynamics stay conservative. (A polynomial fit was tried and
   dropped: the chain's branch point at ``|EF| = |EH| + |FH| = 2.117 m``, 5 cm beyond the valid
   range, limits a degree-14 fit to 6e-5 rad.)
@@ -43,13 +44,19 @@ point is O4.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import numpy as np
 
 from ..errors import InputRangeError
+from ..kernels import mechanics as _k
 from ..parameters.mechanics import ArmParams
 from ..parameters.names import CYLINDERS
+from .constants import KinematicModel, arm_constants, kinematic_model
+
+__all__ = ["KinematicModel", "kinematic_model", "joint_maps", "tool_kernel",
+           "tool_jacobian_kernel", "check_strokes", "stroke_to_joint", "stroke_jacobian",
+           "lever_arms", "tool_point", "tool_jacobian", "dh_matrix", "dh_transforms",
+           "bucket_angle_trig", "bucket_angle_poly_a25"]
 
 
 def dh_matrix(alpha: float, a: float, d: float, theta: float) -> np.ndarray:
@@ -108,54 +115,8 @@ def bucket_angle_poly_a25(d4):
     return np.polyval([-10.9, 85.4, -270.0, 428.1, -342.1, 112.6], d4)
 
 
-class KinematicModel:
-    """Constants of the stroke -> joint maps precomputed from :class:`ArmParams`."""
-
-    def __init__(self, params: ArmParams):
-        g = params.geometry
-        self.params = params
-        self.k1 = g.AO0 ** 2 + g.BO0 ** 2
-        self.c1 = 2.0 * g.AO0 * g.BO0
-        self.psi1 = math.pi - g.phi01_plus_phi03
-        self.k2 = g.CO1 ** 2 + g.DO1 ** 2
-        self.c2 = 2.0 * g.CO1 * g.DO1
-        self.psi2 = math.pi / 2
-        self.dmin = (g.AB_min, g.CD_min, g.O2O3_min, g.EF_min)
-        self.a1 = g.O0O1
-        self.a4 = -g.O3O4
-        self.valid = params.valid_range
-        # bucket chain constants (eq. A.24)
-        self.h2_k = (g.EH ** 2 + g.FH ** 2) / (2 * g.EH * g.FH)
-        self.h2_c = 1.0 / (2 * g.EH * g.FH)
-        self.h3_off = math.pi - g.phiH1
-        self.fo_k = g.FH ** 2 + g.HO3 ** 2
-        self.fo_c = 2 * g.FH * g.HO3
-        self.p31_k = g.HO3 ** 2 - g.FH ** 2
-        self.p31_c = 2 * g.HO3
-        self.p32_k = g.IO3 ** 2 - g.FI ** 2
-        self.p32_c = 2 * g.IO3
-        phi33 = math.acos((g.IO3 ** 2 + g.O3O4 ** 2 - g.IO4 ** 2) / (2 * g.IO3 * g.O3O4))
-        self.th4_off = g.theta4_offset - phi33
-
-
-@lru_cache(maxsize=16)
-def kinematic_model(params: ArmParams) -> KinematicModel:
-    """Cached :class:`KinematicModel` for a parameter set."""
-    return KinematicModel(params)
-
-
-def _acos_map(k, c, psi, d):
-    """``theta = psi - acos((k - d^2)/c)`` with its first and second derivative in d."""
-    u = (k - d * d) / c
-    if u > 0.999999:
-        u = 0.999999
-    elif u < -0.999999:
-        u = -0.999999
-    s = math.sqrt(1.0 - u * u)
-    th = psi - math.acos(u)
-    t1 = -2.0 * d / (c * s)
-    t2 = -2.0 / (c * s) + 4.0 * d * d * u / (c * c * s * s * s)
-    return th, t1, t2
+def _terms(km: KinematicModel):
+    return arm_constants(km.params), _k.Terms()
 
 
 def joint_maps(km: KinematicModel, x0: float, x1: float, x2: float, x3: float):
@@ -165,49 +126,11 @@ def joint_maps(km: KinematicModel, x0: float, x1: float, x2: float, x3: float):
     -------
     tuple
         ``(th1, th1', th1'', th2, th2', th2'', d3, th4, th4', th4'')``; angles in rad, d3 in m,
-        derivatives per m and per m^2.
+        derivatives per m and per m^2 (:func:`components.kernels.mechanics.joint_maps`).
     """
-    a, a1, a2 = _acos_map(km.k1, km.c1, km.psi1, km.dmin[0] + x0)
-    b, b1, b2 = _acos_map(km.k2, km.c2, km.psi2, km.dmin[1] + x1)
-    d3 = km.dmin[2] + x2
-    p, dp, ddp = _bucket_jet(km, km.dmin[3] + x3)
-    return a, a1, a2, b, b1, b2, d3, p, dp, ddp
-
-
-def _acos_jet(u0, u1, u2):
-    if u0 > 0.999999:
-        u0 = 0.999999
-    elif u0 < -0.999999:
-        u0 = -0.999999
-    s = math.sqrt(1.0 - u0 * u0)
-    return math.acos(u0), -u1 / s, -u2 / s - u0 * u1 * u1 / (s * s * s)
-
-
-def _div_jet(a0, a1, a2, b0, b1, b2):
-    f = a0 / b0
-    f1 = (a1 - f * b1) / b0
-    return f, f1, (a2 - 2.0 * f1 * b1 - f * b2) / b0
-
-
-def _bucket_jet(km: KinematicModel, d: float):
-    """theta4 of the eq. A.24 chain and its first/second derivative in ``d = |EF|`` (m)."""
-    # phiH2 = acos((EH^2 + FH^2 - d^2) / (2 EH FH))
-    h2, h21, h22 = _acos_jet(km.h2_k - km.h2_c * d * d, -2.0 * km.h2_c * d, -2.0 * km.h2_c)
-    # phiH3 = pi - (phiH1 - phiH2); FO3^2 = FH^2 + HO3^2 - 2 FH HO3 cos(phiH3)
-    c, sn = math.cos(km.h3_off + h2), math.sin(km.h3_off + h2)
-    q0 = km.fo_k - km.fo_c * c
-    q1 = km.fo_c * sn * h21
-    q2 = km.fo_c * (c * h21 * h21 + sn * h22)
-    r0 = math.sqrt(q0)                         # |FO3|
-    r1 = q1 / (2.0 * r0)
-    r2 = q2 / (2.0 * r0) - q1 * q1 / (4.0 * q0 * r0)
-    # phi31 = acos((HO3^2 + FO3^2 - FH^2) / (2 HO3 FO3))
-    p31 = _acos_jet(*_div_jet(km.p31_k + q0, q1, q2, km.p31_c * r0, km.p31_c * r1,
-                              km.p31_c * r2))
-    # phi32 = acos((FO3^2 + IO3^2 - FI^2) / (2 FO3 IO3))
-    p32 = _acos_jet(*_div_jet(km.p32_k + q0, q1, q2, km.p32_c * r0, km.p32_c * r1,
-                              km.p32_c * r2))
-    return (km.th4_off - p31[0] - p32[0], -p31[1] - p32[1], -p31[2] - p32[2])
+    c, T = _terms(km)
+    _k.joint_maps(c, x0, x1, x2, x3, T)
+    return tuple(T.jm)
 
 
 def check_strokes(x, params: ArmParams | None = None, what: str = "stroke") -> tuple:
@@ -262,39 +185,19 @@ def lever_arms(x, params: ArmParams | None = None) -> np.ndarray:
 
 
 def tool_kernel(km: KinematicModel, x0, x1, x2, x3, v0, v1, v2, v3):
-    """Tool point (O4) position and velocity ``(x, y, vx, vy)`` (m, m/s); unchecked."""
-    th1, t1, _, th2, t2, _, d3, th4, t4, _ = joint_maps(km, x0, x1, x2, x3)
-    p2 = th1 + th2
-    p4 = p2 + th4
-    c1, s1, c2, s2, c4, s4 = (math.cos(th1), math.sin(th1), math.cos(p2), math.sin(p2),
-                              math.cos(p4), math.sin(p4))
-    a1, a4 = km.a1, km.a4
-    w1 = t1 * v0
-    w2 = w1 + t2 * v1
-    w4 = w2 + t4 * v3
-    px = a1 * c1 + d3 * s2 + a4 * c4
-    py = a1 * s1 - d3 * c2 + a4 * s4
-    vx = -a1 * s1 * w1 + v2 * s2 + d3 * c2 * w2 - a4 * s4 * w4
-    vy = a1 * c1 * w1 - v2 * c2 + d3 * s2 * w2 + a4 * c4 * w4
-    return px, py, vx, vy
+    """Tool point (O4) position and velocity ``(x, y, vx, vy)`` (m, m/s); unchecked
+    (:func:`components.kernels.mechanics.tool`)."""
+    c, T = _terms(km)
+    return tuple(_k.tool(c, x0, x1, x2, x3, v0, v1, v2, v3, T))
 
 
 def tool_jacobian_kernel(km: KinematicModel, x0, x1, x2, x3):
-    """``d(tool x, tool y)/d(stroke)`` as two 4-tuples (rows x and y); unchecked."""
-    th1, t1, _, th2, t2, _, d3, th4, t4, _ = joint_maps(km, x0, x1, x2, x3)
-    p2 = th1 + th2
-    p4 = p2 + th4
-    c1, s1, c2, s2, c4, s4 = (math.cos(th1), math.sin(th1), math.cos(p2), math.sin(p2),
-                              math.cos(p4), math.sin(p4))
-    a1, a4 = km.a1, km.a4
-    # d/dphi2 and d/dphi4 of the position
-    gx2 = d3 * c2 - a4 * s4
-    gy2 = d3 * s2 + a4 * c4
-    gx4 = -a4 * s4
-    gy4 = a4 * c4
-    jx = ((-a1 * s1 + gx2) * t1, gx2 * t2, s2, gx4 * t4)
-    jy = ((a1 * c1 + gy2) * t1, gy2 * t2, -c2, gy4 * t4)
-    return jx, jy
+    """``d(tool x, tool y)/d(stroke)`` as two 4-tuples (rows x and y); unchecked (the tool
+    Jacobian of :func:`components.kernels.mechanics.bodies`)."""
+    c, T = _terms(km)
+    _k.bodies(c, x0, x1, x2, x3, 0.0, 0.0, 0.0, 0.0, T)
+    jt = T.jt
+    return (jt[0], jt[2], jt[4], jt[6]), (jt[1], jt[3], jt[5], jt[7])
 
 
 def tool_point(x, v=(0.0, 0.0, 0.0, 0.0), params: ArmParams | None = None):

@@ -1,0 +1,19 @@
+"""The models' hot kernels, written once in Python and compiled from the same source.
+
+Each module here is plain Python that runs as it is; beside it a ``.pxd`` file declares the
+types of its records and functions (Cython's "augmenting" declarations: no logic, only types),
+so that Cython compiles the very same ``.py`` into an extension module that runs the same
+operations in C. :mod:`components.native` compiles them (at the FMU build, or on first use)
+and chooses which a component runs; both give the same numbers to the last bit
+(``tests/test_native.py``).
+
+- :mod:`.hydraulics`: bulk modulus, orifice laws, the drive's sub-step loop and continuous
+  form, the power unit's;
+- :mod:`.mechanics`: the arm's kinematics, dynamics, friction, end stops and ROS2 step;
+- :mod:`.loads`: the chain's and the pallet's forces and the pallet's motion.
+
+A kernel takes a typed record of constants (a class of the same module, made by the
+component that owns the parameters) and plain floats, and checks nothing; the components'
+public methods check their inputs once. Passing a record of another kind is an error that
+names it (the compiled kernels check the type of every record).
+"""
