@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from fmu_util import Fmu  # noqa: E402
 
 from components.parameters.names import CYLINDERS  # noqa: E402
-from cosim.build import build_all  # noqa: E402
+from cosim.core.build import build_all  # noqa: E402
 
 N = 3000
 TARGET = {"DipperDrive": 40.0, "BackhoeMechanics": 120.0}

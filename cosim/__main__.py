@@ -1,5 +1,5 @@
 """Command line: ``python -m cosim campaign|run ...`` (see ``python -m cosim -h``)."""
 
-from .cli import main
+from cosim.cli import main
 
 raise SystemExit(main())

@@ -28,7 +28,7 @@ def compile_c(source: Path, out: Path, shared: bool = False) -> Path:
 @pytest.fixture(scope="session")
 def built(tmp_path_factory):
     """Every FMU and the SSP, built once (the FMU binary compiled with -Werror)."""
-    from cosim.build import build_all
+    from cosim.core.build import build_all
 
     return build_all(tmp_path_factory.mktemp("build"), quiet=True,
                      compiler_flags=("-Werror",))

@@ -122,7 +122,7 @@ def run_container(build: Path, variant: str, stop: float, workdir: Path):
         fmu, names = workdir / "BackhoeSystem.fmu", ("backhoemechanics.x_dipper",
                                                       "trajectory.x_ref")
     else:
-        from cosim.fmucontainer import container_name
+        from cosim.core.fmucontainer import container_name
 
         folder = workdir / "BackhoeSystem"
         shutil.copytree(build / "BackhoeSystem", folder)
@@ -142,8 +142,8 @@ def run_container(build: Path, variant: str, stop: float, workdir: Path):
 
 
 def run_ours(build: Path, variant: str, stop: float, workdir: Path):
-    from cosim.engine import run_cosim
-    from cosim.system import DEFAULT_RUN
+    from cosim.core.engine import run_cosim
+    from cosim.core.system import DEFAULT_RUN
 
     scenario, controller = DEFAULT_RUN if variant == "default" else variant.split("_", 1)
     res = run_cosim(scenario, controller, duration=stop, ssp=build / "BackhoeSystem.ssp",
@@ -164,7 +164,7 @@ def table(build: str) -> str:
     from concurrent.futures import ThreadPoolExecutor
 
     from components.experiments import get_scenario
-    from cosim.system import DEFAULT_RUN, runs, variant_name
+    from cosim.core.system import DEFAULT_RUN, runs, variant_name
 
     variants = ["default"] + [variant_name(*r) for r in runs()]
     laws = {"p": "P", "vff-pi-hp": "VFF-PI-HP", "3smc": "3SMC"}

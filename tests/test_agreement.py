@@ -1,12 +1,12 @@
-"""The agreement criterion of cosim/agreement.py on runs of known error (no simulation)."""
+"""The agreement criterion of cosim/apps/agreement.py on runs of known error (no simulation)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from cosim.agreement import MIN_POSITION, MIN_RELATIVE, bounds, judge, spread_of
-from cosim.results import RunResult
+from cosim.apps.agreement import MIN_POSITION, MIN_RELATIVE, bounds, judge, spread_of
+from cosim.core.results import RunResult
 
 N = 1000
 

@@ -10,8 +10,8 @@ import pytest
 
 from components.analysis.linear import worst_case
 from components.parameters.hydraulics import drive_params
-from cosim.analysis import linear as loops
-from cosim.analysis.report import format_linear, linear_analysis, write_json
+from cosim.apps.analysis import linear as loops
+from cosim.apps.analysis.report import format_linear, linear_analysis, write_json
 
 POSTURE = (0.1, 0.5, 0.02, 0.3)
 

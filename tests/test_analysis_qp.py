@@ -295,7 +295,7 @@ def test_check_path_bad_input():
 
 # --------------------------------------------------------------------------- cosim layer
 def _run_result(n=50):
-    from cosim.results import RunResult
+    from cosim.core.results import RunResult
 
     res = RunResult.empty("acceleration", "p", "test", n)
     t = np.arange(n) * 1e-3
@@ -309,8 +309,8 @@ def _run_result(n=50):
 
 
 def test_qp_path_from_result_and_csv(tmp_path):
-    from cosim.analysis.qp import qp_path_from_result
-    from cosim.results import RunResult
+    from cosim.apps.analysis.qp import qp_path_from_result
+    from cosim.core.results import RunResult
 
     res = _run_result()
     d = res.data
@@ -327,7 +327,7 @@ def test_qp_path_from_result_and_csv(tmp_path):
 
 
 def test_plot_qp_writes_png(tmp_path):
-    from cosim.analysis.qp import plot_qp, qp_path_from_result
+    from cosim.apps.analysis.qp import plot_qp, qp_path_from_result
 
     env = valve_limits("dipper")
     out = plot_qp(env, qp_path_from_result(_run_result()), out_png=tmp_path / "a" / "qp.png",

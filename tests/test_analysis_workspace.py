@@ -209,7 +209,7 @@ def test_boundary_contains_samples_matplotlib(ws):
 
 
 def test_plot_workspace_writes_png(ws, tmp_path):
-    from cosim.analysis.workspace import HOLD_CONFIGURATIONS, plot_workspace
+    from cosim.apps.analysis.workspace import HOLD_CONFIGURATIONS, plot_workspace
 
     assert HOLD_CONFIGURATIONS[1] == (0.1, 0.275, 0.02, 0.3)
     tool = np.array([tool_point((0.1, xd, 0.02, 0.3))[:2] for xd in np.linspace(0.05, 0.5, 20)])

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim.calibrate import (
+from cosim.apps.calibrate import (
     NOISE_P,
     CalibrationError,
     Measured,
@@ -16,9 +16,9 @@ from cosim.calibrate import (
     parse_fit,
     synthetic,
 )
+from cosim.apps.verify import rig_parameters
 from cosim.cli import main
-from cosim.parameters import read_parameter_file
-from cosim.verify import rig_parameters
+from cosim.core.parameters import read_parameter_file
 
 pytest.importorskip("dask.distributed")
 
@@ -173,8 +173,8 @@ def test_synthetic_command_writes_data_the_fit_reads(tmp_path):
 def test_without_dask_the_command_says_what_to_install(tmp_path, capsys, monkeypatch):
     import importlib.util
 
-    import cosim.calibrate as cal
-    import cosim.study as study
+    import cosim.apps.calibrate as cal
+    import cosim.apps.study as study
 
     f = synthetic("dipper", steps=STEPS, duration=0.3).write_csv(tmp_path / "d.csv")
     real = importlib.util.find_spec
@@ -190,7 +190,7 @@ def test_without_dask_the_command_says_what_to_install(tmp_path, capsys, monkeyp
 
 def test_the_fit_is_never_worse_than_its_start(tmp_path):
     """One generation of two: the start values (here the truth) are in the population."""
-    from cosim.calibrate import calibrate
+    from cosim.apps.calibrate import calibrate
 
     data = synthetic("dipper", steps=STEPS, duration=0.6, seed=2)
     cal = calibrate(data, {"arm.b_dipper": (4e4, 1.2e5)}, popsize=2, maxiter=1,

@@ -12,9 +12,10 @@ import pytest
 from components.experiments import SCENARIOS
 from components.metrics import THESIS_TABLE_8_1
 from components.parameters.names import LAW_NAMES
-from cosim.agreement import default_integrator, judge, load_spread
-from cosim.campaign import format_table, run_campaign
-from cosim.results import RunResult
+from cosim.apps.agreement import default_integrator, judge, load_spread
+from cosim.apps.campaign import format_table
+from cosim.core.results import RunResult
+from cosim.runs.campaign import run_campaign
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +71,8 @@ def test_each_rms_within_factor_3_of_table_8_1(campaign):
 
 RUNS = [(s, c) for s in SCENARIOS for c in LAW_NAMES]
 # The reference's own spread per run: its RMS and peak errors and dipper position at default,
-# 10x and 100x tighter tolerances (python -m cosim agreement, cosim/agreement.py). The quantised
+# 10x and 100x tighter tolerances (python -m cosim agreement, cosim/apps/agreement.py). The
+# quantised
 # and, with 3SMC, switching loop moves by up to tenths of a millimetre when only the
 # integrator's tolerances change, so each run is held to the larger of the fixed bounds and
 # that spread.
@@ -136,8 +138,8 @@ def test_cosim_agrees_with_the_reference_within_its_own_spread(campaign, cosim_c
 def test_a_finer_physics_step_brings_the_friction_stop_into_agreement(campaign, tmp_path):
     """abrupt/P's difference is the 1 ms coupling's: with the drives, power unit, load and arm
     at 0.5 ms under the 1 kHz controller it agrees with the reference."""
-    from cosim.engine import run_cosim
-    from cosim.system import PHYSICS
+    from cosim.core.engine import run_cosim
+    from cosim.core.system import PHYSICS
 
     _, ref_out = campaign
     ref = RunResult.read_csv(ref_out / "abrupt_p.csv")
@@ -156,7 +158,7 @@ def test_thesis_conclusion_holds_in_the_cosimulation(cosim_campaign):
 def test_reference_trajectories_lie_inside_the_qp_limits(campaign, tmp_path):
     """Section 5.3's conclusion: each VFF-PI-HP trajectory stays within the valve and pump
     limits of the dipper (Figures 5.5-5.7), and the tool path inside the workspace."""
-    from cosim.analysis.report import load_runs, qp_analysis, workspace_analysis
+    from cosim.apps.analysis.report import load_runs, qp_analysis, workspace_analysis
 
     _, out = campaign
     runs = load_runs(out)

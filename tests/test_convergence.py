@@ -1,12 +1,18 @@
-"""The convergence study's pieces (``cosim/convergence.py``); the study itself is
-``python -m cosim convergence`` (README, docs/architecture.md)."""
+"""The convergence study's pieces (``cosim/apps/convergence.py``); the study itself is
+``python -m cosim convergence`` (docs/results.md, docs/architecture.md)."""
 
 import math
 
 import pytest
 
 from components.parameters.names import LAW_NAMES, SCENARIO_NAMES
-from cosim.convergence import PHYSICS_STEPS, format_convergence, order_of, orders, plot_convergence
+from cosim.apps.convergence import (
+    PHYSICS_STEPS,
+    format_convergence,
+    order_of,
+    orders,
+    plot_convergence,
+)
 
 
 def test_the_fitted_order_is_the_log_log_slope():

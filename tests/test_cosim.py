@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from c_fmu import build_c_fmu
 
-from cosim.engine import run_cosim
+from cosim.core.engine import run_cosim
+from cosim.core.ssp import SystemDescriptionError, check_system, read_system, replace_fmu
 from cosim.reference import ReferenceSimulation
-from cosim.ssp import SystemDescriptionError, check_system, read_system, replace_fmu
 
 pytestmark = pytest.mark.fmu
 
@@ -146,7 +146,7 @@ def test_reference_agreement_short(built):
 def test_multi_rate_physics_and_the_energy_the_couplings_create(built):
     """The drives, power unit, load and arm at 1/4 ms under the 1 kHz controller: the energy
     each power bond's coupling creates is reported per bond, and it falls with the step."""
-    from cosim.system import BONDS, PHYSICS
+    from cosim.core.system import BONDS, PHYSICS
 
     runs = {}
     for h in (1e-3, 2.5e-4):

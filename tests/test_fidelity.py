@@ -13,8 +13,8 @@ from components.metrics import (
     figure_verdicts,
 )
 from components.parameters.names import LAW_NAMES, SCENARIO_NAMES
-from cosim import identify as ident
-from cosim.campaign import format_figure_table
+from cosim.apps import identify as ident
+from cosim.apps.campaign import format_figure_table
 
 
 def test_every_run_has_its_figure_and_the_captions_agree():
@@ -91,7 +91,7 @@ def test_the_filter_test_of_section_7_3_3():
     """Figures 7.11/7.12: for a sinusoidal error the filter's sign estimates are right most of
     the time, more so with n = 20 than n = 5 (the acceleration sign of n = 5 flickers with the
     0.1 mm sensor), at the price of phase: the text's two statements."""
-    from cosim.analysis.smc import filter_on_sinusoid
+    from cosim.apps.analysis.smc import filter_on_sinusoid
 
     five, twenty = filter_on_sinusoid(5), filter_on_sinusoid(20)
     assert five["v_correct"] > 0.8 and twenty["v_correct"] > 0.9
@@ -102,8 +102,8 @@ def test_the_filter_test_of_section_7_3_3():
 
 @pytest.mark.fmu
 def test_sign_statistics_of_a_3smc_run(built, tmp_path):
-    from cosim.analysis.smc import sign_statistics
-    from cosim.engine import run_cosim
+    from cosim.apps.analysis.smc import sign_statistics
+    from cosim.core.engine import run_cosim
 
     res = run_cosim("acceleration", "3smc", duration=3.0, ssp=built["ssp"])
     csv = res.write_csv(tmp_path / "acceleration_3smc.csv")

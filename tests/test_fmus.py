@@ -25,8 +25,8 @@ from components.parameters.control import VffPiHpParams
 from components.parameters.hydraulics import drive_params
 from components.power_unit import PowerUnit
 from components.trajectory import Trajectory as Profile
-from cosim.build import build_all
-from cosim.system import connections, instances
+from cosim.core.build import build_all
+from cosim.core.system import connections, instances
 from fmus import DRIVE_TYPES, FMU_TYPES
 from fmus.packaging import PackagingError, PythonRuntime, package_fmu
 
@@ -316,7 +316,7 @@ def test_missing_wrapper_is_a_clear_packaging_error(tmp_path):
 def test_a_wrapper_importing_scipy_is_refused(tmp_path):
     """What an FMU imports at run time is checked at build time: the standard library, numpy
     and its own bundle only (scipy in an FMU crashed C hosts at exit)."""
-    from cosim.build import wrapper_path
+    from cosim.core.build import wrapper_path
 
     bad = tmp_path / "backhoe_trajectory.py"
     bad.write_text(wrapper_path("Trajectory").read_text() + "\nimport scipy.linalg  # noqa\n")
@@ -441,10 +441,10 @@ def test_the_start_values_are_the_default_system(built, tmp_path):
     """A host that applies no parameter and propagates no initial value runs the default
     system from its equilibrium: every parameter of the default run is its FMU's start value,
     and every input starts at the value our master's initialisation propagates to it."""
-    from cosim.master import Execution
-    from cosim.ssp import check_system, read_system
-    from cosim.system import DEFAULT_RUN, run_parameters
-    from cosim.system import FMU_TYPES as TYPES
+    from cosim.core.master import Execution
+    from cosim.core.ssp import check_system, read_system
+    from cosim.core.system import DEFAULT_RUN, run_parameters
+    from cosim.core.system import FMU_TYPES as TYPES
 
     for inst, values in run_parameters(*DEFAULT_RUN).items():
         v = _variables(built, TYPES[inst])
@@ -471,9 +471,9 @@ def test_a_host_that_applies_no_parameters_runs_the_default_system(built, tmp_pa
     --parameterSet do) runs exactly the default run, with no warning and a clean terminate."""
     from dataclasses import replace
 
-    from cosim.master import Execution
-    from cosim.ssp import check_system, read_system
-    from cosim.system import DEFAULT_RUN, run_parameters
+    from cosim.core.master import Execution
+    from cosim.core.ssp import check_system, read_system
+    from cosim.core.system import DEFAULT_RUN, run_parameters
 
     system = read_system(built["ssp"], tmp_path / "ssp")
     bare = replace(system, components={n: replace(c, parameters={}, parameter_sets={})

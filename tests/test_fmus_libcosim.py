@@ -22,7 +22,7 @@ from components.drive import ValveCylinder  # noqa: E402
 from components.parameters.hydraulics import drive_params  # noqa: E402
 from components.power_unit import PowerUnit  # noqa: E402
 from components.trajectory import Trajectory  # noqa: E402
-from cosim.system import variant_name  # noqa: E402
+from cosim.core.system import variant_name  # noqa: E402
 
 pytestmark = pytest.mark.fmu
 NS = 1_000_000  # 1 ms in ns
@@ -86,7 +86,7 @@ def test_power_unit_and_dipper_drive_coupled_in_libcosim(built):
 
 def test_libcosim_reads_every_variant_of_the_system_file(built):
     """libcosim's own SSP parser builds the nine-instance system from each .ssd."""
-    from cosim.system import instances, runs
+    from cosim.core.system import instances, runs
 
     for scenario, controller in runs():
         ex = CosimExecution.from_ssp_file(

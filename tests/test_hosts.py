@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 from components.experiments import get_scenario
-from cosim.system import DEFAULT_RUN
+from cosim.core.system import DEFAULT_RUN
 
 pytestmark = [pytest.mark.fmu, pytest.mark.slow]
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from c_fmu.build_c_fmu import build_linear
 
-from cosim.master import CosimError, Execution, coupling_order
-from cosim.ssp import ComponentSpec, ConnectionSpec, SystemSpec, check_system
+from cosim.core.master import CosimError, Execution, coupling_order
+from cosim.core.ssp import ComponentSpec, ConnectionSpec, SystemSpec, check_system
 
 H = 0.01
 

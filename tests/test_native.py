@@ -275,7 +275,7 @@ def test_reference_runs_are_bit_identical():
 @needs_kernels
 @pytest.mark.fmu
 def test_cosimulations_are_bit_identical(built, monkeypatch):
-    from cosim.engine import run_cosim
+    from cosim.core.engine import run_cosim
 
     runs = {}
     for mode in ("0", "1"):
@@ -410,7 +410,7 @@ def test_explicit_native_true_without_kernels_is_refused(monkeypatch):
 @pytest.mark.fmu
 def test_a_build_without_python_headers_makes_python_fmus_and_rebuilds_them_later(
         tmp_path, monkeypatch, capsys):
-    from cosim.build import build_all
+    from cosim.core.build import build_all
 
     monkeypatch.setattr(native, "_python_include", lambda: tmp_path / "no-headers")
     build_all(tmp_path / "b", quiet=True)

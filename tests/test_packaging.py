@@ -2,7 +2,7 @@
 
 import pytest
 
-from cosim.build import wrapper_path
+from cosim.core.build import wrapper_path
 from fmus.packaging import PackagingError, bundle_sources, rewrite_imports
 
 SOURCE = '''"""doc"""

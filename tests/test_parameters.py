@@ -23,15 +23,15 @@ from components.parameters.settings import (
     load_params_from_settings,
     power_unit_from_settings,
 )
-from cosim.parameters import (
+from cosim.core.parameters import (
     ParameterFileError,
     collect,
     parse_assignment,
     read_parameter_file,
     write_parameter_file,
 )
+from cosim.core.system import check_overrides, expand_groups, run_parameters
 from cosim.reference import ReferenceSimulation
-from cosim.system import check_overrides, expand_groups, run_parameters
 
 FMU_TABLES = {"DipperDrive": DRIVE_SETTINGS, "BackhoeMechanics": ARM_SETTINGS,
               "Controller": CONTROL_SETTINGS, "Payload": LOAD_SETTINGS,
@@ -175,7 +175,7 @@ def test_smc_readings_change_the_law():
 
 def test_same_settings_same_effect_on_both_engines(built):
     """A reading set on the command line acts the same on the FMUs and on the reference."""
-    from cosim.engine import run_cosim
+    from cosim.core.engine import run_cosim
 
     ov = {"dipper": {"k_a_scale": 0.77}, "arm": {"b_dipper": 150000.0}}
     res = {}
@@ -225,8 +225,8 @@ def test_cli_set_and_params(built, tmp_path):
 
 
 def test_build_writes_parameters_into_the_system_file(tmp_path):
-    from cosim.build import BuildError, build_all
-    from cosim.ssp import read_system
+    from cosim.core.build import BuildError, build_all
+    from cosim.core.ssp import read_system
 
     with pytest.raises(BuildError, match="needs its own --out"):
         build_all(None, parameters={"dipper": {"k_a_scale": 0.77}})

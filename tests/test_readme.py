@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.build import interface_table
+from cosim.core.build import interface_table
 
 ROOT = Path(__file__).resolve().parents[1]
 INTERFACE_DOC = ROOT / "docs" / "fmu-interface.md"

@@ -9,8 +9,8 @@ import pytest
 
 from components.experiments import SCENARIOS
 from components.parameters.names import LAW_NAMES
+from cosim.core.results import RunResult
 from cosim.reference import ReferenceSimulation, Tolerances
-from cosim.results import RunResult
 
 
 @pytest.mark.parametrize("scenario", list(SCENARIOS))

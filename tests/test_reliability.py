@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 from c_fmu import build_c_fmu
 
-from cosim.campaign import Campaign, CampaignError
-from cosim.results import RunResult
-from cosim.ssp import SystemDescriptionError, check_system, read_system, safe_extract
+from cosim.core.results import RunResult
+from cosim.core.ssp import SystemDescriptionError, check_system, read_system, safe_extract
+from cosim.runs.campaign import Campaign, CampaignError
 
 pytestmark = pytest.mark.fmu
 THREE = ["abrupt", "acceleration", "progressive"]
@@ -277,7 +277,7 @@ def test_a_corrupt_fmu_is_named_by_its_instance(built, tmp_path):
 def _edit_ssd(folder: Path, xpath: str, **attrs) -> None:
     from lxml import etree
 
-    from cosim.ssp import NS
+    from cosim.core.ssp import NS
 
     ssd = folder / "SystemStructure.ssd"
     tree = etree.parse(str(ssd))

@@ -11,8 +11,8 @@ import shutil
 import pytest
 from lxml import etree
 
-from cosim.ssp import NS, SystemDescriptionError, check_system, read_system
-from cosim.system import DEFAULT_RUN, parameter_sets, run_parameters, runs, variant_name
+from cosim.core.ssp import NS, SystemDescriptionError, check_system, read_system
+from cosim.core.system import DEFAULT_RUN, parameter_sets, run_parameters, runs, variant_name
 
 pytestmark = pytest.mark.fmu
 
@@ -110,9 +110,9 @@ def test_a_component_step_annotation_is_written_read_and_used(built, tmp_path):
     read back into ``SystemSpec.steps`` and stepped at by the master."""
     import shutil
 
-    from cosim.master import Execution
-    from cosim.ssp import write_ssd
-    from cosim.system import COUPLING_ORDER, connections, instances
+    from cosim.core.master import Execution
+    from cosim.core.ssp import write_ssd
+    from cosim.core.system import COUPLING_ORDER, connections, instances
 
     folder = tmp_path / "system"
     shutil.copytree(built.folder, folder)

@@ -3,7 +3,7 @@
 The clusters are real: a ``LocalCluster`` of 2 worker processes, and a ``dask scheduler`` with
 a ``dask worker`` of 2 processes started here on free localhost ports (always torn down). The
 rows a cluster returns must equal, bit for bit, the rows of the same runs done serially
-through the campaign's runner (:class:`cosim.runner.Runner`, one worker). The crash is real:
+through the campaign's runner (:class:`cosim.runs.runner.Runner`, one worker). The crash is real:
 the C load FMU of ``tests/c_fmu`` that segfaults for the pallet load from t = 0.3 s.
 """
 
@@ -23,15 +23,12 @@ import numpy as np
 import pytest
 from c_fmu import build_c_fmu
 
-from cosim.runner import Runner
-from cosim.study import (
+from cosim.apps.study import (
     METRICS,
     DaskExecutor,
     Distribution,
     Study,
     StudyError,
-    _final_error,
-    _task_error,
     default_distributions,
     monte_carlo_samples,
     parse_distribution,
@@ -39,6 +36,8 @@ from cosim.study import (
     split_sweep_assignments,
     sweep_samples,
 )
+from cosim.apps.study.tasks import _final_error, _task_error
+from cosim.runs.runner import Runner
 
 SEED = 3
 CONTROLLERS = ["p", "3smc"]
@@ -320,7 +319,7 @@ def test_bad_study_options_are_refused_before_anything_runs(built, tmp_path, arg
 
 
 def test_the_summary_has_quantiles_pairs_and_rank_correlations():
-    from cosim.study import correlations, paired, summarise
+    from cosim.apps.study import correlations, paired, summarise
 
     rows = []
     for i in range(20):
@@ -374,7 +373,7 @@ def test_sigterm_stops_a_study_keeping_its_rows_and_leaving_no_runs(built, tmp_p
     assert "interrupted" in stderr
     time.sleep(1.0)
     assert not list(tmp.glob("backhoe_study_*")) and not list(tmp.glob("backhoe_runs_*"))
-    left = subprocess.run(["pgrep", "-f", f"cosim.runner --serve {tmp}"], capture_output=True,
+    left = subprocess.run(["pgrep", "-f", f"cosim.runs.runner --serve {tmp}"], capture_output=True,
                           text=True).stdout.split()
     assert not left
 

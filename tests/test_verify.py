@@ -21,9 +21,7 @@ from components.parameters.hydraulics import (
 )
 from components.parameters.mechanics import ArmParams, PalletParams
 from components.parameters.names import CYLINDERS
-from cosim.cli import main
-from cosim.system import COUPLING_ORDER
-from cosim.verify import (
+from cosim.apps.verify import (
     BAR,
     POSTURES,
     STEP_TESTS,
@@ -31,6 +29,8 @@ from cosim.verify import (
     OpenLoopRig,
     run_verification,
 )
+from cosim.cli import main
+from cosim.core.system import COUPLING_ORDER
 
 DURATION = 1.6   # s: 1.1 s after the step, past the pressure transients of every test
 
@@ -220,7 +220,7 @@ def test_cli_rejects_an_unknown_test(tmp_path, capsys):
 
 def test_settings_change_the_rig(tmp_path, capsys):
     """--set acts on the step tests: a smaller valve gain makes the dipper step slower."""
-    from cosim.verify import run_step_test
+    from cosim.apps.verify import run_step_test
 
     test = STEP_TESTS["dipper"]
     base = run_step_test(test, 1.2)

@@ -9,8 +9,10 @@ and chooses which a component runs; both give the same numbers to the last bit
 
 - :mod:`.hydraulics`: bulk modulus, orifice laws, the drive's sub-step loop and continuous
   form, the power unit's;
-- :mod:`.mechanics`: the arm's kinematics, dynamics, friction, end stops and ROS2 step;
-- :mod:`.loads`: the chain's and the pallet's forces and the pallet's motion.
+- :mod:`.mechanics`: the arm's kinematics, dynamics, friction, end stops, ROS2 step and
+  continuous form.
+
+The loads (a few comparisons per step) stay plain Python in :mod:`components.loads`.
 
 A kernel takes a typed record of constants (a class of the same module, made by the
 component that owns the parameters) and plain floats, and checks nothing; the components'

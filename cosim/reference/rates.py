@@ -1,0 +1,125 @@
+"""The rig's right-hand side for the monolithic reference, composed of the components'
+public kernels (no arithmetic of its own: the drives' ``drive_rates``, the power unit's
+``pump_rates``, the arm's ``arm_tool`` and ``arm_rates``, the loads' forces and motion)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from components.errors import InputRangeError, ParameterError
+from components.loads import ChainLoad, NoLoad, PalletLoad, make_load
+from components.mechanics import Arm
+from components.native import is_compiled
+from components.power_unit import PowerUnit
+
+
+class LoadForm:
+    """A load of :mod:`components.loads` as a part of the monolithic system: its force on the
+    tool from the system's state and, for the pallet, its two states' rates."""
+
+    def __init__(self, kind: str, params=None):
+        self.model = make_load(kind, params)
+        self.pallet = isinstance(self.model, PalletLoad)
+        self.chain = isinstance(self.model, ChainLoad)
+        if not (self.pallet or self.chain or type(self.model) is NoLoad):
+            raise TypeError(f"the reference has no continuous form of the load "
+                            f"{type(self.model).__name__}")
+        self.n_states = 2 if self.pallet else 0
+
+    def initialize(self) -> None:
+        if self.pallet:
+            self.model.set_state((self.model.y_rest, 0.0))
+
+    def state_vector(self) -> list[float]:
+        return list(self.model.get_state())
+
+    def force(self, tool, y, il: int) -> tuple[float, float]:
+        if self.pallet:
+            return 0.0, -self.model.tension(tool[1], tool[3], y[il], y[il + 1])
+        if self.chain:
+            return 0.0, self.model.vertical_force(tool[1])
+        return 0.0, 0.0
+
+    def rates(self, tool, y, il: int, dy) -> None:
+        if self.pallet:
+            dy[il], dy[il + 1] = self.model.rhs((y[il], y[il + 1]), tool[1], tool[3])
+
+    def atol(self, atol_position: float, atol_velocity: float) -> list[float]:
+        return [atol_position, atol_velocity] if self.pallet else []
+
+
+class SystemRates:
+    """The rig's right-hand side, composed of the components' public kernels.
+
+    State ``[hpu(4) | drive_0 | ... | drive_3 | x(4) v(4) | load]``. The valve commands are
+    held in :attr:`commands` (the delayed ZOH commands of the running sample). The drives,
+    the power unit and the arm must compute with the same form of the kernels (all compiled or
+    all interpreted); the compiled forms need the state as a float64 array.
+    """
+
+    def __init__(self, hpu: PowerUnit, drives, arm: Arm, load: LoadForm):
+        self.hpu, self.drives, self.arm, self.load = hpu, list(drives), arm, load
+        self.hydraulics = hpu.kernel
+        self.mechanics = arm.kernel
+        forms = {is_compiled(self.hydraulics), is_compiled(self.mechanics),
+                 *(is_compiled(d.kernel) for d in self.drives)}
+        if len(forms) != 1 or any(d.kernel is not self.hydraulics for d in self.drives):
+            raise ParameterError("the reference's components must all use the same kernels "
+                                 "(compiled or Python)")
+        self.compiled = forms.pop()
+        self.offsets = []
+        n = PowerUnit.n_states
+        for d in self.drives:
+            self.offsets.append(n)
+            n += d.n_states
+        self.ix = n
+        self.il = n + 8
+        self.n_states = self.il + load.n_states
+        self.commands = [0.0] * len(self.drives)
+        self._drive_constants = [d.constants for d in self.drives]
+        self._pump_constants = hpu.constants
+        self._work = self.mechanics.ArmWork()
+        self._terms = self.mechanics.Terms()
+        self._forces = [0.0] * 4
+
+    def tool(self, y) -> tuple[float, float, float, float]:
+        """Tool point ``(x, y, vx, vy)`` of the state ``y``."""
+        return tuple(self.mechanics.arm_tool(self.arm.constants, y, self.ix, self._terms))
+
+    def __call__(self, y, dy) -> None:
+        """``dy`` (filled) of the state ``y``; with the compiled kernels both float64 arrays,
+        with the Python ones any sequences of floats (``dy`` a list)."""
+        drive_rates = self.hydraulics.drive_rates
+        ix = self.ix
+        offsets = self.offsets
+        commands = self.commands
+        p_s = y[0]
+        forces = self._forces
+        q_s = 0.0
+        for i, c in enumerate(self._drive_constants):
+            forces[i], q = drive_rates(c, y, offsets[i], commands[i], p_s, y[ix + i],
+                                       y[ix + 4 + i], dy)
+            q_s += q
+        self.hydraulics.pump_rates(self._pump_constants, y, 0, q_s, dy)
+        mech = self.mechanics
+        ac = self.arm.constants
+        tool = mech.arm_tool(ac, y, ix, self._terms)
+        w = self._work
+        w.f = forces
+        w.fx, w.fy = self.load.force(tool, y, self.il)
+        mech.arm_rates(ac, w, y, ix, dy)
+        if self.load.n_states:
+            self.load.rates(tool, y, self.il, dy)
+
+    def evaluate(self, y: np.ndarray) -> np.ndarray:
+        """The derivative of the state ``y`` as a new array."""
+        y = np.ascontiguousarray(y, dtype=float)
+        if y.shape != (self.n_states,):
+            raise InputRangeError(f"state must have {self.n_states} values, got {y.shape}")
+        if self.compiled:
+            dy = np.empty_like(y)
+            self(y, dy)
+            return dy
+        dy = [0.0] * self.n_states
+        self(y.tolist(), dy)
+        return np.array(dy)
