@@ -511,3 +511,28 @@ def test_terminate_returns_ok_after_clamped_inputs_and_reports_them(built):
     summary = [m for s, m in f.messages if "in 2 step(s)" in m]
     assert len(summary) == 1 and "input x was clamped" in summary[0], f.messages
     f.close(terminate=False)
+
+
+def test_the_call_floor_has_each_fmu_type_with_its_variables_and_an_idle_step(built, tmp_path):
+    """``python -m cosim bench``'s floor: each FMU is its own type (the four drives share a
+    wrapper module), with the model's variables, and its doStep leaves the outputs alone."""
+    from cosim.core.build import build_floor
+
+    floor = build_floor(tmp_path)
+    for fmu_type in FMU_TYPES:
+        md = read_model_description(floor[fmu_type])
+        model = read_model_description(built[fmu_type])
+        assert md.modelName == fmu_type
+        assert [v.name for v in md.modelVariables] == [v.name for v in model.modelVariables]
+    spool = {}
+    for name, path in (("floor", floor["DipperDrive"]), ("model", built["DipperDrive"])):
+        f = Fmu(path, f"dipper_{name}")
+        f.init(**INIT["DipperDrive"])
+        before = f.get("x_v")
+        f.set(u=100.0)
+        for k in range(50):
+            f.step(k * H, H)
+        spool[name] = (before, f.get("x_v"))
+        f.close()
+    assert spool["floor"][1] == spool["floor"][0]
+    assert spool["model"][1] != spool["model"][0]   # the model's spool opens in 50 ms

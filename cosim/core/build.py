@@ -172,7 +172,7 @@ def build_floor(out: str | Path | None = None, quiet: bool = True) -> Built:
     src.mkdir(parents=True, exist_ok=True)
     wrappers = {}
     for t, module in FMU_TYPES.items():
-        f = src / f"floor_{module}.py"
+        f = src / f"floor_{t.lower()}.py"   # one per type: the four drives share a module
         text = FLOOR_WRAPPER.format(fmu_type=t, module=module)
         if not f.exists() or f.read_text() != text:
             f.write_text(text)
