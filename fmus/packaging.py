@@ -4,11 +4,18 @@ pythonfmu provides the Python side of every FMU here (``Fmi2Slave``, its variabl
 modelDescription); this module puts the archive together so that the FMU works in any FMI host
 (docs/fmus-in-other-tools.md):
 
-- **Binary.** ``binaries/linux64/<model>.so`` is compiled from ``fmus/native/pyfmi2.c`` with
-  the system C compiler (``$CC`` or ``cc``) against fmpy's FMI 2 headers. It loads in a process
-  that knows nothing about Python, finds and starts the Python the FMU was built with (or the
-  one named by ``$BACKHOE_FMU_PYTHON``/``$BACKHOE_FMU_LIBPYTHON``), and never crashes its host
-  at exit (see the C file's header for the reasons it replaces pythonfmu's own library).
+- **Binaries.** ``binaries/linux64/<model>.so`` is compiled from ``fmus/native/pyfmi2.c`` with
+  the system C compiler (``$CC`` or ``cc``) against fmpy's FMI 2 headers; with the ``ziglang``
+  package installed, the same file is cross-compiled into ``binaries/win64/<model>.dll``,
+  ``binaries/darwin64/<model>.dylib`` (x86_64) and ``binaries/aarch64-darwin/<model>.dylib``
+  (:data:`CROSS_PLATFORMS`). The binary loads in a process that knows nothing about Python,
+  finds and starts the Python the FMU was built with (or the one named by
+  ``$BACKHOE_FMU_PYTHON``/``$BACKHOE_FMU_LIBPYTHON``), and never crashes its host at exit (see
+  the C file's header for the reasons it replaces pythonfmu's own library).
+- **Sources.** ``sources/`` holds the binary's C sources (``pyfmi2.c`` and the generated
+  ``bootstrap_py.h``), listed in the modelDescription's ``<SourceFiles>`` and in
+  ``sources/buildDescription.xml``, so that an importing tool can compile the binary for its
+  own platform (``fmpy.build.build_platform_binary``).
 - **Private code.** The slave, its base, ``components/`` (without the design-analysis tools) and
   pythonfmu's Python package are copied into one package ``backhoe_fmu_<digest>`` in
   ``resources/``, with their imports of ``components``, ``fmus`` and ``pythonfmu`` rewritten to
@@ -73,7 +80,21 @@ CAPABILITIES = {
     "canSerializeFMUstate": False,
 }
 
-PLATFORM = "linux64"
+PLATFORM = "linux64"   # the binary the system compiler builds (this project builds on Linux)
+
+#: platforms cross-compiled with zig (the ``ziglang`` package) when it is installed:
+#: FMI 2 platform folder -> (zig target, library suffix, FMI 3 platform tuple)
+CROSS_PLATFORMS = {
+    "win64": ("x86_64-windows-gnu", ".dll", "x86_64-windows"),
+    "darwin64": ("x86_64-macos", ".dylib", "x86_64-darwin"),
+    "aarch64-darwin": ("aarch64-macos", ".dylib", "aarch64-darwin"),
+}
+
+#: the library suffix of every platform folder
+SUFFIXES = {PLATFORM: ".so", **{k: v[1] for k, v in CROSS_PLATFORMS.items()}}
+
+#: C sources of the binary put into ``sources/`` (the header is generated from bootstrap.py)
+SOURCE_FILES = ("pyfmi2.c", "bootstrap_py.h")
 
 
 class PackagingError(RuntimeError):
@@ -91,13 +112,18 @@ class PythonRuntime:
 
     @classmethod
     def current(cls) -> PythonRuntime:
+        major, minor = sys.version_info[:2]
         libdir = sysconfig.get_config_var("LIBDIR") or ""
         soname = sysconfig.get_config_var("INSTSONAME") or ""
         lib = str(Path(libdir) / soname) if libdir and soname else ""
-        if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        if sys.platform == "win32":   # python3XY.dll beside the base interpreter
+            lib = str(Path(sys.base_prefix) / f"python{major}{minor}.dll")
+        elif sysconfig.get_config_var("PYTHONFRAMEWORK"):   # a macOS framework build
+            lib = str(Path(sysconfig.get_config_var("PYTHONFRAMEWORKPREFIX") or "")
+                      / (sysconfig.get_config_var("LDLIBRARY") or ""))
+        elif not sysconfig.get_config_var("Py_ENABLE_SHARED"):
             lib = ""  # a static interpreter: hosts must name a libpython themselves
-        return cls(sys.executable, lib, f"{sys.version_info[0]}.{sys.version_info[1]}",
-                   sys.version.split()[0])
+        return cls(sys.executable, lib, f"{major}.{minor}", sys.version.split()[0])
 
 
 # ---------------------------------------------------------------------- sources of a bundle
@@ -221,6 +247,44 @@ def binary_inputs() -> list[Path]:
     return [NATIVE / "pyfmi2.c", NATIVE / "bootstrap.py"]
 
 
+def bootstrap_header() -> str:
+    """``bootstrap_py.h``: ``bootstrap.py`` as the C string ``BOOTSTRAP_PY``."""
+    return ("/* generated from fmus/native/bootstrap.py */\n"
+            "static const char BOOTSTRAP_PY[] =\n"
+            f"{_c_string((NATIVE / 'bootstrap.py').read_text())};\n")
+
+
+def binary_sources() -> dict[str, bytes]:
+    """The binary's sources as they go into an FMU's ``sources/``: {file name: content}."""
+    return {"pyfmi2.c": (NATIVE / "pyfmi2.c").read_bytes(),
+            "bootstrap_py.h": bootstrap_header().encode()}
+
+
+def build_description(model_identifier: str) -> bytes:
+    """``sources/buildDescription.xml`` (FMI 3.0's format, which fmpy and other importers also
+    read for FMI 2 FMUs): one build configuration per platform of :data:`SUFFIXES`."""
+    root = Element("fmiBuildDescription", fmiVersion="3.0")
+    for platform in ("x86_64-linux", *(v[2] for v in CROSS_PLATFORMS.values())):
+        bc = SubElement(root, "BuildConfiguration", modelIdentifier=model_identifier,
+                        platform=platform)
+        sfs = SubElement(bc, "SourceFileSet", language="C11")
+        SubElement(sfs, "SourceFile", name="pyfmi2.c")
+        if platform.endswith("linux"):
+            for lib in ("dl", "pthread"):
+                SubElement(bc, "Library", name=lib, external="true",
+                           description="part of the C library from glibc 2.34 on")
+    return parseString(tostring(root, "utf-8")).toprettyxml(encoding="UTF-8")
+
+
+def cross_compiler() -> list[str] | None:
+    """The command of zig's C compiler (the ``ziglang`` package), or None when not installed."""
+    import importlib.util
+
+    if importlib.util.find_spec("ziglang") is None:
+        return None
+    return [sys.executable, "-m", "ziglang", "cc"]
+
+
 def compile_kernels(dest: Path) -> tuple[list[Path] | None, str]:
     """Compile the kernels of ``components/kernels`` (Cython, :mod:`components.native`) into
     the folder ``dest`` for the bundles.
@@ -236,25 +300,63 @@ def compile_kernels(dest: Path) -> tuple[list[Path] | None, str]:
         return None, str(exc)
 
 
-def compile_binary(dest: Path, extra_flags: tuple[str, ...] = ()) -> Path:
-    """Compile ``pyfmi2.c`` (with ``bootstrap.py`` built in) into the shared library ``dest``.
+def compile_binary(dest: Path, extra_flags: tuple[str, ...] = (),
+                   platform: str = PLATFORM) -> Path:
+    """Compile ``pyfmi2.c`` (with ``bootstrap.py`` built in) into the shared library ``dest``
+    for ``platform`` (:data:`PLATFORM` with the system compiler, or one of
+    :data:`CROSS_PLATFORMS` with zig).
 
     ``extra_flags`` go to the compiler (the tests add ``-Werror``)."""
     dest = Path(dest)
+    if platform != PLATFORM and platform not in CROSS_PLATFORMS:
+        raise PackagingError(f"unknown FMU platform {platform!r}; known: "
+                             f"{', '.join(SUFFIXES)}")
     with tempfile.TemporaryDirectory(prefix="backhoe_cc_") as tmp:
-        header = Path(tmp) / "bootstrap_py.h"
-        header.write_text("/* generated from fmus/native/bootstrap.py */\n"
-                          "static const char BOOTSTRAP_PY[] =\n"
-                          f"{_c_string((NATIVE / 'bootstrap.py').read_text())};\n")
-        cmd = [*_compiler(), "-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-Wextra",
-               *extra_flags, "-fvisibility=hidden", "-I", str(_fmi_headers()), "-I", tmp,
-               str(NATIVE / "pyfmi2.c"), "-o", str(dest),
-               "-Wl,-z,nodelete", "-Wl,--no-undefined", "-ldl", "-lpthread"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        (Path(tmp) / "bootstrap_py.h").write_text(bootstrap_header())
+        common = ["-shared", "-O2", "-std=c11", "-Wall", "-Wextra", *extra_flags,
+                  "-fvisibility=hidden", "-I", str(_fmi_headers()), "-I", tmp,
+                  str(NATIVE / "pyfmi2.c")]
+        if platform == PLATFORM:
+            out = dest
+            cmd = [*_compiler(), "-fPIC", *common, "-o", str(out),
+                   "-Wl,-z,nodelete", "-Wl,--no-undefined", "-ldl", "-lpthread"]
+        else:
+            zig = cross_compiler()
+            if zig is None:
+                raise PackagingError(f"cross-compiling the {platform} binary needs zig: "
+                                     f"pip install ziglang")
+            # the library's own name (the DLL's export name, the dylib's install name) is
+            # pyfmi2; the linker's .pdb and .lib stay in tmp
+            out = Path(tmp) / f"pyfmi2{SUFFIXES[platform]}"
+            target = CROSS_PLATFORMS[platform][0]
+            name = ["-Wl,-install_name,@rpath/pyfmi2.dylib"] if "macos" in target else []
+            cmd = [*zig, "-target", target, *common, *name, "-o", str(out)]
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
         if proc.returncode != 0:
-            raise PackagingError(f"compiling the FMU binary failed ({' '.join(cmd)}):\n"
-                                 f"{proc.stderr.strip()}")
+            raise PackagingError(f"compiling the FMU binary for {platform} failed "
+                                 f"({' '.join(cmd)}):\n{proc.stderr.strip()}")
+        if out != dest:
+            shutil.copyfile(out, dest)
     return dest
+
+
+def compile_binaries(folder: Path, extra_flags: tuple[str, ...] = ()
+                     ) -> tuple[dict[str, Path], str]:
+    """The binary for every platform that can be built here, into ``folder``.
+
+    Returns ``({platform: library}, note)``: always :data:`PLATFORM`; the
+    :data:`CROSS_PLATFORMS` when zig is installed, else the note says why they are missing.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    built = {PLATFORM: compile_binary(folder / f"pyfmi2-{PLATFORM}.so", extra_flags)}
+    if cross_compiler() is None:
+        return built, ("no win64/darwin64 binaries: zig is not installed (pip install ziglang); "
+                       "the FMUs carry their C sources for other platforms")
+    for platform, (_target, suffix, _tuple) in CROSS_PLATFORMS.items():
+        built[platform] = compile_binary(folder / f"pyfmi2-{platform}{suffix}", extra_flags,
+                                         platform)
+    return built, ""
 
 
 # ---------------------------------------------------------------------- modelDescription
@@ -314,6 +416,9 @@ def _vendor_annotation(runtime: PythonRuntime) -> Element:
 def _finish_model_description(xml: str, guid: str, runtime: PythonRuntime) -> bytes:
     root = fromstring(xml)
     root.set("guid", guid)
+    cs = root.find("CoSimulation")
+    files = SubElement(cs, "SourceFiles")   # the C files to compile (the header is included)
+    SubElement(files, "File", name="pyfmi2.c")
     # FMI 2.0 schema order: ... LogCategories, DefaultExperiment, VendorAnnotations,
     # ModelVariables, ModelStructure
     pos = list(root).index(root.find("ModelVariables"))
@@ -321,7 +426,8 @@ def _finish_model_description(xml: str, guid: str, runtime: PythonRuntime) -> by
     return parseString(tostring(root, "utf-8")).toprettyxml(encoding="UTF-8")
 
 
-def _documentation(fmu_type: str, md: bytes, runtime: PythonRuntime) -> str:
+def _documentation(fmu_type: str, md: bytes, runtime: PythonRuntime,
+                   platforms: list[str]) -> str:
     root = fromstring(md)
     rows = []
     for v in root.iter("ScalarVariable"):
@@ -336,18 +442,26 @@ def _documentation(fmu_type: str, md: bytes, runtime: PythonRuntime) -> str:
 <h1>{escape(fmu_type)}</h1>
 <p>{escape(root.get("description") or "")}</p>
 <h2>What a host needs</h2>
-<p>This FMI 2.0 co-simulation FMU (linux64) runs Python code. The host machine needs
-CPython {escape(REQUIRES_PYTHON)}, built as a shared library (<code>libpython3.X.so</code>), with
+<p>This FMI 2.0 co-simulation FMU ({escape(", ".join(platforms))}; and any other
+platform from its C sources in <code>sources/</code>) runs Python code. The host machine needs
+CPython {escape(REQUIRES_PYTHON)}, built as a shared library (<code>libpython3.X.so</code>,
+<code>libpython3.X.dylib</code> or <code>python3X.dll</code>), with
 {escape(req)} installed (<code>python -m pip install -r resources/requirements.txt</code>, or
 <code>pythonfmu deploy -f {escape(fmu_type)}.fmu</code>).</p>
 <ul>
 <li>In a Python host (fmpy, PyFMI, ...) the FMU runs in that host's interpreter.</li>
-<li>In any other host it loads <code>$BACKHOE_FMU_LIBPYTHON</code>, else the libpython it was
-built with (<code>{escape(runtime.libpython or "none recorded")}</code>), else
-<code>libpython{escape(runtime.version)}.so.1.0</code> from the system library path, and starts
-it as the executable <code>$BACKHOE_FMU_PYTHON</code>, else
-<code>{escape(runtime.executable)}</code> (so that a virtual environment's packages are
-found).</li>
+<li>In any other host it loads <code>$BACKHOE_FMU_LIBPYTHON</code>, else the libpython of
+the interpreter <code>$BACKHOE_FMU_PYTHON</code>, else the libpython it was built with
+(<code>{escape(runtime.libpython or "none recorded")}</code>), else
+<code>libpython{escape(runtime.version)}.so.1.0</code> (macOS:
+<code>libpython{escape(runtime.version)}.dylib</code>; Windows:
+<code>python{escape(runtime.version.replace(".", ""))}.dll</code> beside the interpreter or in
+its virtual environment's home) from the system library path, and starts it as the executable
+<code>$BACKHOE_FMU_PYTHON</code>, else <code>{escape(runtime.executable)}</code> (so that a
+virtual environment's packages are found).</li>
+<li>The compiled kernels in the bundle are built for the machine the FMU was built on
+(CPython {escape(runtime.version)}+, stable ABI); elsewhere the FMU runs the same kernels in
+Python, with the same results, slower.</li>
 <li>A missing Python or package is reported through the FMI logger and
 <code>fmi2Instantiate</code> returns NULL.</li>
 </ul>
@@ -383,17 +497,23 @@ def inputs_digest(fmu_type: str, wrapper: Path, runtime: PythonRuntime,
     return h.hexdigest()
 
 
-def package_fmu(fmu_type: str, wrapper: Path, cls: str, dest: Path, binary: Path,
-                runtime: PythonRuntime | None = None, digest: str | None = None,
-                extra: tuple[Path, ...] = (), kernels: list[Path] | None = None) -> Path:
+def package_fmu(fmu_type: str, wrapper: Path, cls: str, dest: Path,
+                binary: Path | dict[str, Path], runtime: PythonRuntime | None = None,
+                digest: str | None = None, extra: tuple[Path, ...] = (),
+                kernels: list[Path] | None = None) -> Path:
     """Write the FMU ``dest`` for the slave class ``cls`` of the wrapper file ``wrapper``.
 
-    ``binary`` is the compiled :func:`compile_binary` library (the same for every FMU type);
+    ``binary`` is the compiled :func:`compile_binary` library (the same for every FMU type)
+    for :data:`PLATFORM`, or ``{platform: library}`` from :func:`compile_binaries`;
     ``extra`` are further wrapper modules of ``fmus/`` that ``wrapper`` imports; ``kernels`` the
     compiled :func:`compile_kernels` modules, put into the bundle's
     ``components/kernels/compiled`` (without them the FMU runs its Python kernels).
     """
     runtime = runtime or PythonRuntime.current()
+    binaries = dict(binary) if isinstance(binary, dict) else {PLATFORM: Path(binary)}
+    unknown = set(binaries) - set(SUFFIXES)
+    if unknown:
+        raise PackagingError(f"{fmu_type}: unknown binary platform(s) {sorted(unknown)}")
     wrapper = Path(wrapper).resolve()
     if not wrapper.is_file():
         raise PackagingError(f"{fmu_type}: wrapper module {wrapper} not found")
@@ -420,7 +540,7 @@ def package_fmu(fmu_type: str, wrapper: Path, cls: str, dest: Path, binary: Path
         (pkg / "__init__.py").write_text(_package_init(package, fmu_type, sorted(modules)))
         (res / "requirements.txt").write_text("".join(f"{r}\n" for r in RUNTIME_REQUIREMENTS))
         (res / "fmi2-python.cfg").write_text(
-            "# read by binaries/linux64/*.so: the FMU's Python entry point and the Python it\n"
+            "# read by the binaries/: the FMU's Python entry point and the Python it\n"
             "# was built with (BACKHOE_FMU_PYTHON / BACKHOE_FMU_LIBPYTHON override them)\n"
             f"package={package}\nmodule={module}\nclass={cls}\nguid={guid}\n"
             f"libpython={runtime.libpython}\nexecutable={runtime.executable}\n"
@@ -434,8 +554,13 @@ def package_fmu(fmu_type: str, wrapper: Path, cls: str, dest: Path, binary: Path
         tmp_fmu = dest.with_name(dest.name + ".part")
         with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", md)
-            z.write(binary, f"binaries/{PLATFORM}/{fmu_type}.so")
-            z.writestr("documentation/index.html", _documentation(fmu_type, md, runtime))
+            for platform, path in binaries.items():
+                z.write(path, f"binaries/{platform}/{fmu_type}{SUFFIXES[platform]}")
+            for name, content in binary_sources().items():
+                z.writestr(f"sources/{name}", content)
+            z.writestr("sources/buildDescription.xml", build_description(fmu_type))
+            z.writestr("documentation/index.html",
+                       _documentation(fmu_type, md, runtime, list(binaries)))
             for f in sorted(res.rglob("*")):
                 if f.is_file() and "__pycache__" not in f.parts:
                     z.write(f, str(Path("resources") / f.relative_to(res)))

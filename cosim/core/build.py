@@ -33,7 +33,7 @@ from fmus import FMU_TYPES
 from fmus.packaging import (
     PackagingError,
     PythonRuntime,
-    compile_binary,
+    compile_binaries,
     compile_kernels,
     inputs_digest,
     package_fmu,
@@ -198,8 +198,8 @@ def _build_set(out, wrappers: dict[str, tuple[Path, tuple[Path, ...]]], force: b
             manifest = {}
         paths: dict[str, Path] = {}
         with tempfile.TemporaryDirectory(prefix="backhoe_build_") as tmp:
-            binary: Path | None = None
-            kernels, no_kernels = None, ""
+            binaries: dict[str, Path] | None = None
+            kernels, no_kernels, no_cross = None, "", ""
             for fmu_type, (wrapper, extra) in wrappers.items():
                 digest = inputs_digest(fmu_type, wrapper, runtime, extra)
                 target = out / f"{fmu_type}.fmu"
@@ -208,13 +208,17 @@ def _build_set(out, wrappers: dict[str, tuple[Path, tuple[Path, ...]]], force: b
                     say(f"up to date {target}")
                     continue
                 try:
-                    if binary is None:
-                        binary = compile_binary(Path(tmp) / "pyfmi2.so", compiler_flags)
+                    if binaries is None:
+                        binaries, no_cross = compile_binaries(Path(tmp) / "binaries",
+                                                              compiler_flags)
+                        say(f"binaries   {', '.join(binaries)} (and the C sources)")
+                        if no_cross:
+                            print(f"note: {no_cross}", file=sys.stderr)
                         kernels, no_kernels = compile_kernels(Path(tmp) / "kernels")
                         if kernels is None:
                             print(f"note: the FMUs get no compiled kernels and will run their "
                                   f"Python kernels ({no_kernels})", file=sys.stderr)
-                    package_fmu(fmu_type, wrapper, fmu_type, target, binary, runtime, digest,
+                    package_fmu(fmu_type, wrapper, fmu_type, target, binaries, runtime, digest,
                                 extra, kernels)
                 except PackagingError as exc:
                     raise BuildError(f"{fmu_type}: {exc}") from None
@@ -222,8 +226,10 @@ def _build_set(out, wrappers: dict[str, tuple[Path, tuple[Path, ...]]], force: b
                 if problems:
                     raise BuildError(f"{fmu_type}: fmpy validation failed:\n  "
                                      + "\n  ".join(problems))
-                # an FMU built without compiled kernels is rebuilt when they can be compiled
-                manifest[fmu_type] = digest if kernels is not None else f"{digest}-python"
+                # an FMU built without compiled kernels or without the cross-compiled binaries
+                # is rebuilt when they can be built
+                manifest[fmu_type] = (digest + ("" if kernels is not None else "-python")
+                                      + ("-linux-only" if no_cross else ""))
                 manifest_file.write_text(json.dumps(manifest, indent=2))
                 say(f"built      {target}")
         ssds = system_files(paths, parameters)

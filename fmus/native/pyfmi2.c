@@ -3,30 +3,35 @@
  *
  * It does what pythonfmu's own export library does - forward every FMI call to the slave's
  * Python methods - and is built from this file by the project's FMU packager
- * (``fmus/packaging.py``) with the system C compiler. Why not pythonfmu's library: an FMU must
+ * (``fmus/packaging.py``): with the system C compiler for linux64, cross-compiled with zig for
+ * win64, darwin64 and aarch64-darwin, and by an importing tool from the FMU's ``sources/``
+ * (C11, any of gcc, clang, MSVC; no flags needed). Why not pythonfmu's library: an FMU must
  * work in any FMI host, and that library does not record its libpython dependency (a host
  * that is not a Python process cannot load it), parses ``file:/`` URIs wrongly, finalises the
  * interpreter from a static C++ object at process exit, and puts every FMU's resources folder
  * on ``sys.path``. The design, documented in docs/fmus-in-other-tools.md:
  *
  * - No link-time dependency on Python. Every Python C-API function is looked up at run time
- *   (``dlsym``), so the library loads in any process, and a missing or unusable Python gives
+ *   (``dlsym``, ``GetProcAddress``), so the library loads in any process, and a missing or unusable Python gives
  *   an FMI log message and a NULL instance, never a loader error or a crash. Only functions of
  *   the C API are used (no macros, no struct layouts), so the binary does not depend on the
  *   Python version it was compiled next to.
  * - Which Python: the one already running in the process (a Python host such as fmpy), else
  *   the libpython named by $BACKHOE_FMU_LIBPYTHON, else the one of the interpreter
  *   $BACKHOE_FMU_PYTHON, else the one recorded at build time in ``resources/fmi2-python.cfg``,
- *   else ``libpython3.X.so.1.0`` from the system search path.
+ *   else ``libpython3.X.so.1.0`` (macOS ``libpython3.X.dylib``) from the system search path.
+ *   On Windows ``python3XY.dll`` is looked for beside $BACKHOE_FMU_PYTHON (and in the home of
+ *   its virtual environment, ``pyvenv.cfg``), then as recorded, then on the DLL search path;
+ *   paths are UTF-8 inside this file and wide at the Windows API.
  *   It is loaded with RTLD_GLOBAL so that extension modules (numpy) find its symbols. The
  *   interpreter is started as the executable $BACKHOE_FMU_PYTHON or the recorded one (so a
  *   virtual environment's site-packages are used), without signal handlers, and is never
- *   finalised: nothing runs at process exit, and this library is linked ``-z nodelete`` so
- *   that unloading it is harmless.
+ *   finalised: nothing runs at process exit, and this library pins itself in the process
+ *   (RTLD_NODELETE, GET_MODULE_HANDLE_EX_FLAG_PIN) so that unloading it is harmless.
  * - Code: ``bootstrap.py`` (compiled into this binary) imports the FMU's private package by
  *   file location; nothing is added to ``sys.path``.
  * - Resource URIs ``file:///abs``, ``file:/abs`` and ``file://localhost/abs`` with
- *   percent-encoding; when the host passes none or an unusable one, the resources folder is
+ *   percent-encoding (on Windows ``file:///C:/abs`` and ``file://server/share``); when the host passes none or an unusable one, the resources folder is
  *   found from this library's own location (``binaries/<platform>/../../resources``).
  * - Each call holds the GIL (``PyGILState_Ensure``) only while Python runs, so hosts may call
  *   instances from any thread (one call per instance at a time, as FMI requires).
@@ -37,29 +42,232 @@
  *   unchanged, ``fmi2LastSuccessfulTime`` says where it stands).
  */
 
-#define _GNU_SOURCE
-#include <dlfcn.h>
-#include <limits.h>
-#include <pthread.h>
+#if !defined(_WIN32) && !defined(_GNU_SOURCE)
+#define _GNU_SOURCE /* dladdr, RTLD_DEFAULT, RTLD_NODELETE */
+#endif
 #include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <strings.h>
-#include <sys/types.h>
-#include <unistd.h>
 #include <wchar.h>
 
 #include "fmi2Functions.h"
 #include "bootstrap_py.h" /* static const char BOOTSTRAP_PY[]: bootstrap.py, generated at build */
 
-/* ------------------------------------------------------------------ Python C API by dlsym */
+/* ------------------------------------------------------------------ the platform
+ *
+ * Everything that differs between Linux, macOS and Windows is in this section: loading a
+ * library and looking up its symbols, one lock, paths (UTF-8 everywhere in this file; wide
+ * characters only at the Windows API), the environment and this library's own location. */
+
+#define PATH_BUF 4096
+
+/* Any address inside this library, to find the library from (a data object: ISO C has no
+ * conversion of a function pointer to ``void *``). */
+static const char SELF_ANCHOR = 0;
+
+#ifdef _WIN32
+#define WIN32_LEAN_AND_MEAN
+#include <windows.h>
+
+typedef HMODULE Library;
+#define LIB_SUFFIX ".dll"
+#define strncasecmp _strnicmp
+#define strdup _strdup
+
+/* UTF-8 -> a malloc'ed wide string (NULL on failure). */
+static wchar_t *widen(const char *s)
+{
+    int n = MultiByteToWideChar(CP_UTF8, 0, s, -1, NULL, 0);
+    wchar_t *w = n > 0 ? malloc((size_t)n * sizeof *w) : NULL;
+    if (w != NULL && MultiByteToWideChar(CP_UTF8, 0, s, -1, w, n) != n) {
+        free(w);
+        w = NULL;
+    }
+    return w;
+}
+
+/* A wide string -> UTF-8 in ``out``; 0 on success. */
+static int narrow(const wchar_t *w, char *out, size_t n)
+{
+    return WideCharToMultiByte(CP_UTF8, 0, w, -1, out, (int)n, NULL, NULL) > 0 ? 0 : -1;
+}
+
+static void last_error(char *err, size_t n, const char *what)
+{
+    char text[512] = "";
+    FormatMessageA(FORMAT_MESSAGE_FROM_SYSTEM | FORMAT_MESSAGE_IGNORE_INSERTS, NULL,
+                   GetLastError(), 0, text, sizeof text, NULL);
+    size_t k = strlen(text);
+    while (k > 0 && (text[k - 1] == '\n' || text[k - 1] == '\r' || text[k - 1] == ' '))
+        text[--k] = '\0';
+    snprintf(err, n, "%s: %s", what, text);
+}
+
+static Library lib_open(const char *path, char *err, size_t n)
+{
+    wchar_t *w = widen(path);
+    Library h = NULL;
+    if (w != NULL) {
+        /* an absolute path: its own folder is searched for the DLLs it needs */
+        int absolute = (path[0] && path[1] == ':') || path[0] == '\\' || path[0] == '/';
+        h = absolute ? LoadLibraryExW(w, NULL, LOAD_WITH_ALTERED_SEARCH_PATH) : LoadLibraryW(w);
+    }
+    if (h == NULL)
+        last_error(err, n, path);
+    free(w);
+    return h;
+}
+
+static void *lib_symbol(Library h, const char *name)
+{
+    return (void *)GetProcAddress(h, name);
+}
+
+/* The python3XY.dll already in the process (a Python host), trying ``version`` first. */
+static Library lib_python_of_process(const char *version)
+{
+    char name[32];
+    int major = 0, minor = 0;
+    if (version && sscanf(version, "%d.%d", &major, &minor) == 2) {
+        snprintf(name, sizeof name, "python%d%d.dll", major, minor);
+        Library h = GetModuleHandleA(name);
+        if (h != NULL)
+            return h;
+    }
+    for (int m = 10; m < 40; m++) {
+        snprintf(name, sizeof name, "python3%d.dll", m);
+        Library h = GetModuleHandleA(name);
+        if (h != NULL)
+            return h;
+    }
+    return NULL;
+}
+
+static SRWLOCK python_lock_ = SRWLOCK_INIT;
+static void lock(void) { AcquireSRWLockExclusive(&python_lock_); }
+static void unlock(void) { ReleaseSRWLockExclusive(&python_lock_); }
+
+/* The environment variable ``name`` as UTF-8, or NULL when unset or empty. */
+static const char *env_utf8(const char *name, char *buf, size_t n)
+{
+    wchar_t wname[64];
+    if (MultiByteToWideChar(CP_UTF8, 0, name, -1, wname, 64) <= 0)
+        return NULL;
+    const wchar_t *v = _wgetenv(wname);
+    if (v == NULL || v[0] == L'\0' || narrow(v, buf, n) != 0)
+        return NULL;
+    return buf;
+}
+
+static FILE *open_utf8(const char *path)
+{
+    wchar_t *w = widen(path);
+    FILE *f = w ? _wfopen(w, L"r") : NULL;
+    free(w);
+    return f;
+}
+
+/* The full path of this library, UTF-8; 0 on success. Also pins it in the process: it is
+ * never unloaded, since the interpreter it started outlives it. */
+static int own_path(char *out, size_t n, int pin)
+{
+    HMODULE self = NULL;
+    DWORD flags = GET_MODULE_HANDLE_EX_FLAG_FROM_ADDRESS
+                  | (pin ? GET_MODULE_HANDLE_EX_FLAG_PIN : GET_MODULE_HANDLE_EX_FLAG_UNCHANGED_REFCOUNT);
+    if (!GetModuleHandleExW(flags, (LPCWSTR)(const void *)&SELF_ANCHOR, &self))
+        return -1;
+    wchar_t w[PATH_BUF];
+    DWORD k = GetModuleFileNameW(self, w, PATH_BUF);
+    if (k == 0 || k >= PATH_BUF)
+        return -1;
+    return narrow(w, out, n);
+}
+
+static int readable(const char *path)
+{
+    wchar_t *w = widen(path);
+    int ok = w != NULL && GetFileAttributesW(w) != INVALID_FILE_ATTRIBUTES;
+    free(w);
+    return ok;
+}
+
+static int is_separator(char c) { return c == '/' || c == '\\'; }
+
+#else /* POSIX: Linux, macOS */
+#include <dlfcn.h>
+#include <limits.h>
+#include <pthread.h>
+#include <strings.h>
+#include <unistd.h>
+
+typedef void *Library;
+#ifdef __APPLE__
+#define LIB_SUFFIX ".dylib"
+#else
+#define LIB_SUFFIX ".so.1.0"
+#endif
+
+static Library lib_open(const char *path, char *err, size_t n)
+{
+    /* RTLD_GLOBAL: extension modules (numpy) find the interpreter's symbols */
+    Library h = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
+    if (h == NULL)
+        snprintf(err, n, "%s", dlerror());
+    return h;
+}
+
+static void *lib_symbol(Library h, const char *name) { return dlsym(h, name); }
+
+static Library lib_python_of_process(const char *version)
+{
+    (void)version;
+    return dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL ? RTLD_DEFAULT : NULL;
+}
+
+static pthread_mutex_t python_lock_ = PTHREAD_MUTEX_INITIALIZER;
+static void lock(void) { pthread_mutex_lock(&python_lock_); }
+static void unlock(void) { pthread_mutex_unlock(&python_lock_); }
+
+static const char *env_utf8(const char *name, char *buf, size_t n)
+{
+    const char *v = getenv(name);
+    if (v == NULL || v[0] == '\0')
+        return NULL;
+    snprintf(buf, n, "%s", v);
+    return buf;
+}
+
+static FILE *open_utf8(const char *path) { return fopen(path, "r"); }
+
+static int own_path(char *out, size_t n, int pin)
+{
+    Dl_info info;
+    char buf[PATH_MAX];
+    if (dladdr(&SELF_ANCHOR, &info) == 0 || info.dli_fname == NULL)
+        return -1;
+    if (pin) /* never unloaded: the interpreter it started outlives it */
+        dlopen(info.dli_fname, RTLD_LAZY | RTLD_NOLOAD | RTLD_NODELETE);
+    if (realpath(info.dli_fname, buf) == NULL)
+        return -1;
+    snprintf(out, n, "%s", buf);
+    return 0;
+}
+
+static int readable(const char *path) { return access(path, R_OK) == 0; }
+
+static int is_separator(char c) { return c == '/'; }
+#endif
+
+/* ------------------------------------------------------------------ Python C API by symbol */
 
 typedef struct _object PyObject;
-typedef ssize_t Py_ssize_t;
+typedef intptr_t Py_ssize_t; /* ssize_t, Py_intptr_t: the pointer's width on every platform */
 #define PY_FILE_INPUT 257 /* Py_file_input */
 
-static struct {
+typedef struct {
     int (*IsInitialized)(void);
     void (*InitializeEx)(int);
     void (*SetProgramName)(const wchar_t *);
@@ -101,10 +309,12 @@ static struct {
     void (*ErrNormalizeException)(PyObject **, PyObject **, PyObject **);
     void (*ErrClear)(void);
     PyObject *None;
-} py;
+} PythonApi;
+
+static PythonApi py;
 
 static const struct { const char *name; size_t offset; } PY_SYMBOLS[] = {
-#define SYM(field, name) {name, offsetof(__typeof__(py), field)}
+#define SYM(field, name) {name, offsetof(PythonApi, field)}
     SYM(IsInitialized, "Py_IsInitialized"),
     SYM(InitializeEx, "Py_InitializeEx"),
     SYM(SetProgramName, "Py_SetProgramName"),
@@ -151,16 +361,15 @@ static const struct { const char *name; size_t offset; } PY_SYMBOLS[] = {
 
 #define NSYMBOLS (sizeof PY_SYMBOLS / sizeof PY_SYMBOLS[0])
 
-static pthread_mutex_t python_lock = PTHREAD_MUTEX_INITIALIZER;
 static int python_ready;     /* symbols resolved and interpreter running */
 static PyObject *boot_load;  /* bootstrap.load */
 static PyObject *boot_describe; /* bootstrap.describe */
 
 /* Resolve every symbol from ``handle``; on failure name the first missing one. */
-static int resolve_symbols(void *handle, char *err, size_t n)
+static int resolve_symbols(Library handle, char *err, size_t n)
 {
     for (size_t i = 0; i < NSYMBOLS; i++) {
-        void *p = dlsym(handle, PY_SYMBOLS[i].name);
+        void *p = lib_symbol(handle, PY_SYMBOLS[i].name);
         if (p == NULL) {
             snprintf(err, n, "symbol %s not found", PY_SYMBOLS[i].name);
             return -1;
@@ -174,7 +383,7 @@ static int resolve_symbols(void *handle, char *err, size_t n)
 
 typedef struct {
     char package[256], module[512], cls[256], guid[128];
-    char libpython[PATH_MAX], executable[PATH_MAX], python_version[32];
+    char libpython[PATH_BUF], executable[PATH_BUF], python_version[32];
 } Config;
 
 static void strip(char *s)
@@ -187,10 +396,10 @@ static void strip(char *s)
 /* Read ``resources/fmi2-python.cfg`` (key=value lines, '#' comments). */
 static int read_config(const char *resources, Config *cfg, char *err, size_t n)
 {
-    char path[PATH_MAX + 32], line[PATH_MAX + 64];
+    char path[PATH_BUF + 32], line[PATH_BUF + 64];
     memset(cfg, 0, sizeof *cfg);
     snprintf(path, sizeof path, "%s/fmi2-python.cfg", resources);
-    FILE *f = fopen(path, "r");
+    FILE *f = open_utf8(path);
     if (f == NULL) {
         snprintf(err, n, "cannot read %s", path);
         return -1;
@@ -235,100 +444,231 @@ static void append(char *buf, size_t n, const char *fmt, ...)
     va_end(ap);
 }
 
-/* The libpython of the interpreter ``exe`` (when given): ``<prefix>/lib/libpython3.X.so.1.0``
- * beside its real executable ``<prefix>/bin/python3.X``, and the same name for a search of the
- * system library path. */
-static void libpython_of(const char *exe, char *beside, size_t n, char *by_name, size_t m)
+/* Where to look for a libpython, in order; at most MAX_CANDIDATES paths or bare names. */
+#define MAX_CANDIDATES 8
+typedef struct {
+    char path[MAX_CANDIDATES][PATH_BUF];
+    int n;
+} Candidates;
+
+static void add_candidate(Candidates *c, const char *path)
 {
-    char real[PATH_MAX];
+    if (path == NULL || path[0] == '\0' || c->n >= MAX_CANDIDATES)
+        return;
+    size_t len = strlen(path);
+    if (len >= PATH_BUF)
+        return;
+    for (int i = 0; i < c->n; i++)
+        if (strcmp(c->path[i], path) == 0)
+            return;
+    memcpy(c->path[c->n++], path, len + 1);
+}
+
+/* ``path`` without its last ``levels`` components (in place); 0 on success. */
+static int strip_components(char *path, int levels)
+{
+    for (int up = 0; up < levels; up++) {
+        char *cut = NULL;
+        for (char *q = path; *q; q++)
+            if (is_separator(*q))
+                cut = q;
+        if (cut == NULL)
+            return -1;
+        *cut = '\0';
+    }
+    return 0;
+}
+
+#ifdef _WIN32
+/* ``python3XY.dll`` for the version "3.XY" (empty when no version is known). */
+static void dll_name(const char *version, char *out, size_t n)
+{
+    int major = 0, minor = 0;
+    out[0] = '\0';
+    if (version && sscanf(version, "%d.%d", &major, &minor) == 2)
+        snprintf(out, n, "python%d%d.dll", major, minor);
+}
+
+/* The ``home`` key of the virtual environment's ``pyvenv.cfg`` in ``dir``, into ``out``. */
+static int venv_home(const char *dir, char *out, size_t n)
+{
+    char path[PATH_BUF + 16], line[PATH_BUF + 16];
+    snprintf(path, sizeof path, "%s\\pyvenv.cfg", dir);
+    FILE *f = open_utf8(path);
+    if (f == NULL)
+        return -1;
+    int found = -1;
+    while (found != 0 && fgets(line, sizeof line, f) != NULL) {
+        strip(line);
+        char *eq = strchr(line, '=');
+        if (eq == NULL || strncasecmp(line, "home", 4) != 0)
+            continue;
+        char *v = eq + 1;
+        while (*v == ' ' || *v == '\t')
+            v++;
+        snprintf(out, n, "%s", v);
+        found = 0;
+    }
+    fclose(f);
+    return found;
+}
+
+/* python3XY.dll beside the interpreter ``exe`` (a python.exe of an installation), or in the
+ * ``home`` of the virtual environment whose Scripts\python.exe it is. */
+static void candidates_of_exe(Candidates *c, const char *exe, const char *version)
+{
+    char dir[PATH_BUF], name[32], path[PATH_BUF + 40], home[PATH_BUF];
+    dll_name(version, name, sizeof name);
+    if (exe == NULL || exe[0] == '\0' || name[0] == '\0')
+        return;
+    snprintf(dir, sizeof dir, "%s", exe);
+    if (strip_components(dir, 1) != 0)
+        return;
+    snprintf(path, sizeof path, "%s\\%s", dir, name);
+    add_candidate(c, path);
+    if (venv_home(dir, home, sizeof home) == 0 || (strip_components(dir, 1) == 0
+                                                    && venv_home(dir, home, sizeof home) == 0)) {
+        snprintf(path, sizeof path, "%s\\%s", home, name);
+        add_candidate(c, path);
+    }
+}
+
+static void candidate_by_name(Candidates *c, const char *version)
+{
+    char name[32];
+    dll_name(version, name, sizeof name);
+    add_candidate(c, name);
+}
+#else
+/* The libpython of the interpreter ``exe``: ``<prefix>/lib/libpython3.X.so.1.0`` (macOS:
+ * ``libpython3.X.dylib``, also in a framework) beside its real executable
+ * ``<prefix>/bin/python3.X``, then the same name for a search of the system library path. */
+static void candidates_of_exe(Candidates *c, const char *exe, const char *version)
+{
+    char real[PATH_MAX], name[64], path[PATH_MAX + 80];
+    (void)version;
     if (exe == NULL || exe[0] == '\0' || realpath(exe, real) == NULL)
         return;
     const char *base = strrchr(real, '/');
     base = base ? base + 1 : real;
-    if (strncmp(base, "python3.", 8) != 0 || strlen(base) + 12 > m)
+    if (strncmp(base, "python3.", 8) != 0 || strlen(base) > 40)
         return;
-    snprintf(by_name, m, "lib%.40s.so.1.0", base);
-    char *slash = strrchr(real, '/');
-    if (slash == NULL)
+    snprintf(name, sizeof name, "lib%s" LIB_SUFFIX, base);
+    if (strip_components(real, 2) == 0) { /* <prefix>/bin/python3.X -> <prefix> */
+        snprintf(path, sizeof path, "%s/lib/%s", real, name);
+        add_candidate(c, path);
+    }
+    add_candidate(c, name);
+}
+
+static void candidate_by_name(Candidates *c, const char *version)
+{
+    char name[64];
+    if (version && version[0]) {
+        snprintf(name, sizeof name, "libpython%.20s" LIB_SUFFIX, version);
+        add_candidate(c, name);
+    }
+}
+#endif
+
+/* The executable Python is started as: $BACKHOE_FMU_PYTHON, else the recorded one (so a
+ * virtual environment's site-packages are used). On Windows a recorded path that does not
+ * exist there (an FMU built on another system) gives way to python.exe beside the DLL. */
+static void program_name(const Config *cfg, Library handle, char *out, size_t n)
+{
+    char buf[PATH_BUF];
+    const char *exe = env_utf8("BACKHOE_FMU_PYTHON", buf, sizeof buf);
+    snprintf(out, n, "%s", exe ? exe : cfg->executable);
+#ifdef _WIN32
+    wchar_t w[PATH_BUF];
+    if (out[0] != '\0' && readable(out))
         return;
-    *slash = '\0';
-    slash = strrchr(real, '/'); /* <prefix>/bin */
-    if (slash == NULL)
-        return;
-    *slash = '\0';
-    if (strlen(real) + strlen(by_name) + 6 > n)
-        return;
-    snprintf(beside, n, "%.4000s/lib/%.60s", real, by_name);
+    out[0] = '\0';
+    DWORD k = GetModuleFileNameW(handle, w, PATH_BUF);
+    if (k > 0 && k < PATH_BUF && narrow(w, buf, sizeof buf) == 0 && strip_components(buf, 1) == 0)
+        snprintf(out, n, "%.4000s\\python.exe", buf);
+#else
+    (void)handle;
+#endif
+}
+
+static int start_interpreter(const char *exe)
+{
+    if (exe[0] != '\0') {
+        /* kept for the life of the process, as Py_SetProgramName requires */
+#ifdef _WIN32
+        wchar_t *wexe = widen(exe);
+#else
+        wchar_t *wexe = py.DecodeLocale(exe, NULL);
+#endif
+        if (wexe != NULL)
+            py.SetProgramName(wexe);
+    }
+    py.InitializeEx(0); /* 0: the host keeps its own signal handlers */
+    if (!py.IsInitialized())
+        return -1;
+    py.EvalSaveThread(); /* release the GIL; every call takes it with PyGILState_Ensure */
+    return 0;
 }
 
 /* The Python of the process, or a libpython loaded globally and started; 0 on success. */
 static int ensure_python(const Config *cfg, char *err, size_t n)
 {
-    char tried[4096] = "";
+    static Candidates cands; /* under the lock */
+    char tried[4096] = "", why[PATH_BUF + 256], own[PATH_BUF], env[PATH_BUF];
     int rc = -1;
-    pthread_mutex_lock(&python_lock);
+    lock();
     if (python_ready) {
         rc = 0;
         goto done;
     }
-    void *handle = NULL;
+    own_path(own, sizeof own, 1); /* pin this library: the interpreter outlives any unload */
     const char *loaded = "the Python of this process";
-    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL) {
-        handle = RTLD_DEFAULT; /* a Python host, or a libpython another FMU loaded */
-    } else {
-        char soname[64] = "", beside[PATH_MAX + 64] = "", by_name[64] = "";
-        const char *env = getenv("BACKHOE_FMU_LIBPYTHON");
-        if (cfg->python_version[0])
-            snprintf(soname, sizeof soname, "libpython%s.so.1.0", cfg->python_version);
-        libpython_of(getenv("BACKHOE_FMU_PYTHON"), beside, sizeof beside, by_name,
-                     sizeof by_name);
-        const char *candidates[] = {env, beside, by_name, cfg->libpython, soname};
-        for (size_t i = 0; i < 5 && handle == NULL; i++) {
-            const char *c = candidates[i];
-            if (c == NULL || c[0] == '\0')
-                continue;
-            handle = dlopen(c, RTLD_NOW | RTLD_GLOBAL);
+    Library handle = lib_python_of_process(cfg->python_version);
+    if (handle == NULL) { /* not a Python host, and no other FMU loaded a libpython */
+        cands.n = 0;
+        add_candidate(&cands, env_utf8("BACKHOE_FMU_LIBPYTHON", env, sizeof env));
+        candidates_of_exe(&cands, env_utf8("BACKHOE_FMU_PYTHON", env, sizeof env),
+                          cfg->python_version);
+        add_candidate(&cands, cfg->libpython);
+#ifdef _WIN32
+        candidates_of_exe(&cands, cfg->executable, cfg->python_version);
+#endif
+        candidate_by_name(&cands, cfg->python_version);
+        for (int i = 0; i < cands.n && handle == NULL; i++) {
+            handle = lib_open(cands.path[i], why, sizeof why);
             if (handle == NULL)
-                append(tried, sizeof tried, "%s%s", tried[0] ? "; " : "", dlerror());
+                append(tried, sizeof tried, "%s%s", tried[0] ? "; " : "", why);
             else
-                loaded = c;
+                loaded = cands.path[i];
         }
         if (handle == NULL) {
             snprintf(err, n,
                      "no libpython could be loaded (%s). The FMU needs CPython >= 3.10 built "
                      "as a shared library, with numpy; set BACKHOE_FMU_LIBPYTHON to its "
-                     "libpython3.X.so and BACKHOE_FMU_PYTHON to its python executable "
-                     "(see the FMU's documentation/index.html)",
+                     "libpython (libpython3.X.so, libpython3.X.dylib or python3XY.dll) and "
+                     "BACKHOE_FMU_PYTHON to its python executable (see the FMU's "
+                     "documentation/index.html)",
                      tried[0] ? tried : "no candidate");
             goto done;
         }
     }
-    char why[256];
     if (resolve_symbols(handle, why, sizeof why) != 0) {
         snprintf(err, n, "%s is not a usable CPython >= 3.10: %s", loaded, why);
         goto done;
     }
     if (!py.IsInitialized()) {
-        const char *exe = getenv("BACKHOE_FMU_PYTHON");
-        if (exe == NULL || exe[0] == '\0')
-            exe = cfg->executable;
-        if (exe[0] != '\0') {
-            /* kept for the life of the process, as Py_SetProgramName requires */
-            wchar_t *wexe = py.DecodeLocale(exe, NULL);
-            if (wexe != NULL)
-                py.SetProgramName(wexe);
-        }
-        py.InitializeEx(0); /* 0: the host keeps its own signal handlers */
-        if (!py.IsInitialized()) {
+        char exe[PATH_BUF];
+        program_name(cfg, handle, exe, sizeof exe);
+        if (start_interpreter(exe) != 0) {
             snprintf(err, n, "Python (%s) failed to start", exe);
             goto done;
         }
-        py.EvalSaveThread(); /* release the GIL; every call takes it with PyGILState_Ensure */
     }
     python_ready = 1;
     rc = 0;
 done:
-    pthread_mutex_unlock(&python_lock);
+    unlock();
     return rc;
 }
 
@@ -615,12 +955,15 @@ static int create_slave(Instance *in)
     return 0;
 }
 
-/* Path from a file URI (file:///p, file:/p, file://localhost/p, %XX) or a plain path. */
+/* Path from a file URI or a plain path, UTF-8: ``file:///p``, ``file:/p``,
+ * ``file://localhost/p`` with %XX escapes; on Windows also ``file:///C:/p`` (-> ``C:/p``),
+ * ``file://server/share/p`` (-> ``//server/share/p``) and ``C:\p``. */
 static char *uri_to_path(const char *uri)
 {
     if (uri == NULL || uri[0] == '\0')
         return NULL;
     const char *p = uri;
+    int unc = 0;
     if (strncasecmp(p, "file:", 5) == 0) {
         p += 5;
         if (p[0] == '/' && p[1] == '/') {
@@ -629,15 +972,36 @@ static char *uri_to_path(const char *uri)
             if (slash == NULL)
                 return NULL;
             size_t host = (size_t)(slash - p);
-            if (host != 0 && !(host == 9 && strncasecmp(p, "localhost", 9) == 0))
+            if (host != 0 && !(host == 9 && strncasecmp(p, "localhost", 9) == 0)) {
+#ifdef _WIN32
+                unc = 1; /* a share: //server/share/... */
+                p -= 2;
+#else
                 return NULL; /* a remote host */
-            p = slash;
+#endif
+            } else {
+                p = slash;
+            }
         }
+#ifdef _WIN32
+        /* /C:/... -> C:/... */
+        if (!unc && p[0] == '/' && ((p[1] >= 'A' && p[1] <= 'Z') || (p[1] >= 'a' && p[1] <= 'z'))
+            && (p[2] == ':' || (p[2] == '%' && p[3] == '3' && (p[4] == 'A' || p[4] == 'a'))))
+            p++;
+#endif
     } else if (strstr(p, "://") != NULL) {
         return NULL; /* another scheme */
     }
+#ifdef _WIN32
+    int drive = ((p[0] >= 'A' && p[0] <= 'Z') || (p[0] >= 'a' && p[0] <= 'z'))
+                && (p[1] == ':' || p[1] == '%');
+    if (!unc && !drive && !(is_separator(p[0]) && is_separator(p[1])))
+        return NULL;
+#else
+    (void)unc;
     if (p[0] != '/')
         return NULL;
+#endif
     char *out = malloc(strlen(p) + 1), *q = out;
     if (out == NULL)
         return NULL;
@@ -657,7 +1021,7 @@ static char *uri_to_path(const char *uri)
         }
     }
     *q = '\0';
-    while (q - out > 1 && q[-1] == '/')
+    while (q - out > 1 && is_separator(q[-1]) && q[-2] != ':')
         *--q = '\0';
     return out;
 }
@@ -665,18 +1029,9 @@ static char *uri_to_path(const char *uri)
 /* ``<this library>/../../resources``, for hosts that pass no usable resource URI. */
 static char *resources_from_library(void)
 {
-    Dl_info info;
-    char buf[PATH_MAX];
-    if (dladdr((void *)&fmi2Instantiate, &info) == 0 || info.dli_fname == NULL)
+    char buf[PATH_BUF];
+    if (own_path(buf, sizeof buf, 0) != 0 || strip_components(buf, 3) != 0)
         return NULL;
-    if (realpath(info.dli_fname, buf) == NULL)
-        return NULL;
-    for (int up = 0; up < 3; up++) {
-        char *slash = strrchr(buf, '/');
-        if (slash == NULL)
-            return NULL;
-        *slash = '\0';
-    }
     size_t n = strlen(buf) + sizeof "/resources";
     char *out = malloc(n);
     if (out)
@@ -686,9 +1041,9 @@ static char *resources_from_library(void)
 
 static int readable_config(const char *resources)
 {
-    char path[PATH_MAX + 32];
+    char path[PATH_BUF + 32];
     snprintf(path, sizeof path, "%s/fmi2-python.cfg", resources);
-    return access(path, R_OK) == 0;
+    return readable(path);
 }
 
 static void free_instance(Instance *in)
