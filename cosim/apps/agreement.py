@@ -154,7 +154,7 @@ def agreement_table(cosim_dir: str | Path, reference_dir: str | Path, spread: di
 def add_arguments(sp) -> None:
     """``python -m cosim agreement``: the co-simulation against the reference, judged by the
     reference's own spread."""
-    from .options import build_dir_option
+    from .options import campaigns_options
 
     sp.add_argument("--out", type=Path, default=Path("agreement"),
                     help="output folder: the campaigns and agreement.md "
@@ -162,12 +162,7 @@ def add_arguments(sp) -> None:
     sp.add_argument("--spread", type=Path, default=None, metavar="JSON",
                     help="use a measured spread (e.g. tests/data/reference_spread.json) "
                          "instead of measuring it (3 reference campaigns)")
-    sp.add_argument("--duration", type=float, default=None,
-                    help="simulated time in s (default: each scenario's length)")
-    sp.add_argument("--jobs", type=int, default=None,
-                    help="parallel processes (default: cores)")
-    build_dir_option(sp)
-    sp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    campaigns_options(sp)
 
 
 def command(args) -> int:

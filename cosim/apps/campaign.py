@@ -75,16 +75,15 @@ def add_campaign_arguments(sp) -> None:
     from components.experiments import SCENARIOS
     from components.parameters.names import LAW_NAMES
 
-    from .options import run_options
+    from .options import jobs_option, progress_option, run_options
 
     run_options(sp)
     sp.add_argument("--scenario", action="append", choices=list(SCENARIOS),
                     help="scenario (repeat for several; default: all three)")
     sp.add_argument("--controller", action="append", choices=LAW_NAMES,
                     help="controller (repeat for several; default: all three)")
-    sp.add_argument("--jobs", type=int, default=None,
-                    help="parallel processes (default: cores)")
-    sp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    jobs_option(sp)
+    progress_option(sp)
 
 
 def add_run_arguments(sp) -> None:

@@ -190,17 +190,14 @@ def plot_convergence(doc: dict, path: str | Path) -> Path:
 
 def add_arguments(sp) -> None:
     """The command-line arguments of ``python -m cosim convergence``."""
+    from .options import campaigns_options
+
     sp.add_argument("--out", type=Path, default=Path("convergence"),
                     help="output folder: convergence.json, .md, .png and the campaigns "
                          "(default: %(default)s)")
-    sp.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
-    sp.add_argument("--duration", type=float, default=None,
-                    help="simulated time in s (default: each scenario's length)")
-    sp.add_argument("--build-dir", type=Path, default=None,
-                    help="build folder of the FMUs (default: the default build folder)")
+    campaigns_options(sp)
     sp.add_argument("--steps", default=",".join(f"{h:g}" for h in PHYSICS_STEPS),
                     help="physics steps in s, comma-separated (default: %(default)s)")
-    sp.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def command(args) -> int:

@@ -44,6 +44,26 @@ def build_dir_option(sp) -> None:
                          "~/.cache/backhoe-cosim/build)")
 
 
+def jobs_option(sp) -> None:
+    """``--jobs N``: parallel processes."""
+    sp.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
+
+
+def progress_option(sp) -> None:
+    """``--no-progress``."""
+    sp.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def campaigns_options(sp) -> None:
+    """The options of an application that runs whole campaigns: ``--duration`` (each
+    scenario's length by default), ``--jobs``, ``--build-dir`` and ``--no-progress``."""
+    sp.add_argument("--duration", type=float, default=None,
+                    help="simulated time in s (default: each scenario's length)")
+    jobs_option(sp)
+    build_dir_option(sp)
+    progress_option(sp)
+
+
 def run_options(sp) -> None:
     """The options of one run or a campaign on either engine."""
     engine_option(sp)

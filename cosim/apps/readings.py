@@ -276,18 +276,13 @@ __all__ = ["READINGS", "Reading", "format_readings", "measure", "ranking_holds"]
 # ---------------------------------------------------------------------- the command
 def add_arguments(sp) -> None:
     """``python -m cosim readings``: every reading of the thesis as a campaign."""
-    from .options import build_dir_option, engine_option
+    from .options import campaigns_options, engine_option
 
     engine_option(sp)
     sp.add_argument("--out", type=Path, default=Path("readings"),
                     help="output folder: readings.md, readings.json and one campaign folder "
                          "per alternative (default: %(default)s)")
-    sp.add_argument("--duration", type=float, default=None,
-                    help="simulated time in s (default: each scenario's length)")
-    sp.add_argument("--jobs", type=int, default=None,
-                    help="parallel processes (default: cores)")
-    build_dir_option(sp)
-    sp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    campaigns_options(sp)
 
 
 def command(args) -> int:

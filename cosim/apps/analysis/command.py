@@ -11,7 +11,7 @@ def add_arguments(sp) -> None:
 
     from components.parameters.names import CYLINDERS
 
-    from ..options import engine_option
+    from ..options import engine_option, jobs_option, progress_option
 
     sp.add_argument("--out", type=Path, default=Path("analysis"),
                     help="output folder for the PNG figures and analysis.json "
@@ -37,9 +37,8 @@ def add_arguments(sp) -> None:
     sp.add_argument("--ssp", type=Path, default=None, help="system file for the cosim runs")
     sp.add_argument("--duration", type=float, default=None,
                     help="simulated time of each QP run in s (default: the scenario's length)")
-    sp.add_argument("--jobs", type=int, default=None,
-                    help="parallel processes (default: cores)")
-    sp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    jobs_option(sp)
+    progress_option(sp)
 
 
 def command(args) -> int:
