@@ -339,7 +339,11 @@ def test_the_fmu_states_what_it_needs(built):
     assert f"resources/{cfg['package']}/components/drive.py" in names
     assert f"resources/{cfg['package']}/pythonfmu/fmi2slave.py" in names
     assert "binaries/linux64/DipperDrive.so" in names and "documentation/index.html" in names
-    assert not any("win64" in n or n.endswith(".dll") for n in names)
+    # a binary for each platform built (tests/test_platforms.py reads them), and no other
+    binaries = {n for n in names if n.startswith("binaries/") and not n.endswith("/")}
+    assert binaries == {"binaries/linux64/DipperDrive.so", "binaries/win64/DipperDrive.dll",
+                        "binaries/darwin64/DipperDrive.dylib",
+                        "binaries/aarch64-darwin/DipperDrive.dylib"}
     md = z.read("modelDescription.xml").decode()
     assert "PythonRuntime" in md and "numpy&gt;=1.23" in md and 'requiresPython="&gt;=3.10"' in md
     doc = z.read("documentation/index.html").decode()

@@ -243,20 +243,43 @@ def test_initialization_follows_every_value_set(built):
         f.close()
 
 
+def lowest_wheel(python: Path, requirement: str, tries: int = 12) -> str:
+    """Install into ``python``'s environment the lowest release at or above the stated lowest
+    of ``requirement`` ("numpy>=1.23") that has a wheel for that Python - nothing is compiled
+    (numpy 1.23.0 and 1.23.1 have no wheel for Python 3.11: 1.23.2 is the lowest there) - and
+    return its pin."""
+    from packaging.version import Version
+
+    name, _, lowest = requirement.partition(">=")
+    index = subprocess.run([str(python), "-m", "pip", "index", "versions", name],
+                           capture_output=True, text=True)
+    listed = index.stdout.partition("Available versions:")[2].split("\n")[0]
+    versions = sorted((Version(v.strip()) for v in listed.split(",") if v.strip()),
+                      key=lambda v: v)
+    candidates = [v for v in versions if v >= Version(lowest) and not v.is_prerelease]
+    if not candidates:
+        pytest.skip(f"pip lists no release of {requirement}: {index.stderr[-300:]}")
+    for version in candidates[:tries]:
+        pin = f"{name}=={version}"
+        pip = subprocess.run([str(python), "-m", "pip", "install", "-q",
+                              "--only-binary=:all:", pin], capture_output=True, text=True)
+        if pip.returncode == 0:
+            return pin
+    pytest.skip(f"no wheel of {requirement} among its {tries} lowest releases for this Python")
+
+
 @pytest.mark.slow
 def test_the_lowest_stated_requirements_are_enough(built, unpacked, c_host, tmp_path):
     """A fresh environment with exactly the lowest versions of ``requirements.txt`` runs every
     FMU in the C host, with the same results to round-off."""
     from fmus.packaging import RUNTIME_REQUIREMENTS
 
-    pins = [r.replace(">=", "==") for r in RUNTIME_REQUIREMENTS]
     venv = tmp_path / "lowest"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
-    pip = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "-q", *pins],
-                         capture_output=True, text=True)
-    if pip.returncode != 0:
-        pytest.skip(f"cannot install {pins}: {pip.stderr[-300:]}")
-    env = {**CLEAN_ENV, "BACKHOE_FMU_PYTHON": str(venv / "bin" / "python")}
+    python = venv / "bin" / "python"
+    pins = [lowest_wheel(python, r) for r in RUNTIME_REQUIREMENTS]
+    print(f"lowest stated requirements with wheels for this Python: {', '.join(pins)}")
+    env = {**CLEAN_ENV, "BACKHOE_FMU_PYTHON": str(python)}
     for t in FMU_TYPES:
         args, names = host_args(built, t, unpacked[t], "triple")
         p = run_host(c_host, args, env)

@@ -270,6 +270,34 @@ def test_a_run_whose_fmu_segfaults_is_reported_crashed_once(built, crash_fmu, tm
     assert [r["status"] for r in read_parquet(tmp_path / "results.parquet")] == ["crashed"] * 2
 
 
+def test_a_persistent_runner_keeps_its_worker_and_replaces_it_after_a_crash(built, crash_fmu,
+                                                                             tmp_path):
+    """A study's runner per Dask worker: the same worker process runs one job after another
+    (no start-up per run), a segfaulting FMU fails only its own run, the next run gets a fresh
+    worker, and closing the runner ends its worker."""
+    from cosim.runs.runner import Job
+
+    ok = Job("cosim", "abrupt", "p", str(tmp_path), 0.2, {"ssp": str(built["ssp"])}, 60.0,
+             plot=False)
+    bad = replace(ok, duration=0.5, tag="crash",
+                  options={**ok.options, "replace": {"load": str(crash_fmu)}})
+    with Runner(1, persistent=True) as runner:
+        first = runner.run([ok])[0]
+        pid = runner._pool[0].proc.pid
+        again = runner.run([replace(ok, tag="again")])[0]
+        assert [first["status"], again["status"]] == ["complete", "complete"]
+        assert runner._pool[0].proc.pid == pid          # the same interpreter ran both
+        assert again["rms_error_m"] == first["rms_error_m"]
+        crashed = runner.run([bad])[0]
+        assert crashed["status"] == "crashed" and "SIGSEGV" in crashed["error"]
+        assert runner._pool == []                       # the crashed worker is gone
+        after = runner.run([replace(ok, tag="after")])[0]
+        assert after["status"] == "complete" and after["rms_error_m"] == first["rms_error_m"]
+        worker = runner._pool[0].proc
+        assert worker.pid != pid
+    assert worker.poll() is not None and runner._pool == []
+
+
 def test_a_task_that_kills_its_dask_worker_is_not_retried(study, tmp_path):
     """Beyond the isolation: even a task that takes its Dask worker down is run once."""
     marks = tmp_path / "attempts"

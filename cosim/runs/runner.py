@@ -26,6 +26,11 @@ worker: the run in flight is reported as below, and the next runs get a fresh wo
   write its summary and exit 128 + signal. No worker outlives the runner.
 - **Temporary files.** Each run unpacks the system and its FMUs into a folder of its own under
   one temporary root, removed when the run ends, whatever the outcome.
+- **Persistent runners.** ``Runner(persistent=True)`` keeps its idle workers between calls of
+  :meth:`Runner.run` (a study's tasks on one Dask worker: no interpreter start-up per run), a
+  worker being replaced after a crash, a timeout, an interrupt or :data:`RECYCLE_AFTER` runs;
+  :meth:`Runner.close` (or the end of the process: the workers read their jobs from a pipe
+  and end when it closes) retires them.
 """
 
 from __future__ import annotations
@@ -44,6 +49,10 @@ from pathlib import Path
 
 GRACE = 2.0
 """Seconds a worker has to stop after SIGTERM before it is killed."""
+
+RECYCLE_AFTER = 200
+"""Runs a persistent worker takes before it is replaced by a fresh one (what one interpreter
+accumulates over thousands of runs - loaded FMU libraries, caches - is let go)."""
 
 STATUSES = ("complete", "failed", "crashed", "timeout", "interrupted")
 
@@ -230,22 +239,47 @@ class _Worker:
     cache: Path
     running: _Running | None = None
     retiring: bool = False            # asked to stop: takes no more jobs
+    runs: int = 0                     # jobs sent to it
 
 
 class Runner:
     """Runs jobs in worker processes, ``workers`` at a time (see the module docstring)."""
 
-    def __init__(self, workers: int = 1, on_result: Callable[[dict], None] | None = None):
+    def __init__(self, workers: int = 1, on_result: Callable[[dict], None] | None = None,
+                 persistent: bool = False):
         self.workers = max(1, int(workers))
         self.on_result = on_result
+        self.persistent = persistent
         self.stopped_by: int | None = None
+        self._pool: list[_Worker] = []      # the idle workers kept between runs (persistent)
+        self._root: Path | None = None
+
+    def __enter__(self) -> Runner:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Retire the workers kept between runs and remove their folders."""
+        for w in self._pool:
+            self._retire(w)
+        self._pool = []
+        if self._root is not None:
+            shutil.rmtree(self._root, ignore_errors=True)
+            self._root = None
 
     def run(self, jobs: Sequence[Job]) -> list[dict]:
         """Run ``jobs``; the rows of the finished and stopped runs in the order of ``jobs``."""
         pending = list(jobs)
-        pool: list[_Worker] = []
         rows: dict[tuple, dict] = {}
-        root = Path(tempfile.mkdtemp(prefix="backhoe_runs_"))
+        if self.persistent:
+            self.stopped_by = None
+            if self._root is None or not self._root.is_dir():
+                self._root = Path(tempfile.mkdtemp(prefix="backhoe_runs_"))
+            root, pool, self._pool = self._root, self._pool, []
+        else:
+            root, pool = Path(tempfile.mkdtemp(prefix="backhoe_runs_")), []
         previous = {}
         if _main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -257,10 +291,11 @@ class Runner:
                             and w.proc.poll() is None]
                     if not idle and len([w for w in pool if not w.retiring]) >= self.workers:
                         break
-                    w = idle[0] if idle else self._spawn(root, len(pool))
+                    w = idle[0] if idle else self._spawn(root)
                     if not idle:
                         pool.append(w)
                     w.running = self._send(w, pending.pop(0), root)
+                    w.runs += 1
                 time.sleep(0.02)
                 now = time.monotonic()
                 for w in pool:
@@ -270,7 +305,7 @@ class Runner:
                     dead = w.proc.poll() is not None
                     if dead or (r.dir / "result.json").exists():
                         w.running = None
-                        if r.verdict is not None:
+                        if r.verdict is not None or w.runs >= RECYCLE_AFTER:
                             w.retiring = True
                         row = self._collect(r)
                         rows[r.job.key] = row
@@ -287,11 +322,17 @@ class Runner:
                 if self.stopped_by is not None:
                     pending.clear()
         finally:
+            keep = [] if not self.persistent or self.stopped_by is not None else [
+                w for w in pool if w.running is None and not w.retiring and w.proc.poll() is None]
             for w in pool:
-                self._retire(w)
+                if w not in keep:
+                    self._retire(w)
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
-            shutil.rmtree(root, ignore_errors=True)
+            if self.persistent:
+                self._pool = keep
+            else:
+                shutil.rmtree(root, ignore_errors=True)
         return [rows[j.key] for j in jobs if j.key in rows]
 
     def _stop(self, signum, _frame) -> None:
@@ -299,8 +340,8 @@ class Runner:
             self.stopped_by = signum
 
     @staticmethod
-    def _spawn(root: Path, index: int) -> _Worker:
-        cache = Path(tempfile.mkdtemp(prefix=f"worker{index}_", dir=root))
+    def _spawn(root: Path) -> _Worker:
+        cache = Path(tempfile.mkdtemp(prefix="worker_", dir=root))
         env = dict(os.environ, TMPDIR=str(cache))
         log = open(cache / "serve.log", "wb")
         proc = subprocess.Popen([sys.executable, "-m", "cosim.runs.runner", "--serve", str(cache)],

@@ -3,9 +3,11 @@
 
 from __future__ import annotations
 
+import atexit
 import math
 import os
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
@@ -20,12 +22,14 @@ METRICS = ("rms_error_m", "peak_error_m", "final_error_m", "max_pressure_pa",
 
 # ---------------------------------------------------------------------- one run (the task)
 def run_job(job: Job) -> dict:
-    """Run ``job`` in a fresh ``python -m cosim.runs.runner`` interpreter (:class:`Runner`) and
-    return its row, with the final tracking error read from the run's time series.
+    """Run ``job`` in an isolated ``python -m cosim.runs.runner`` worker and return its row,
+    with the final tracking error read from the run's time series.
 
-    This is the Dask task. The run's files go to a temporary folder on the executing host,
-    removed afterwards; a run that does not complete keeps the tail of its worker log in the
-    row (``log_tail``).
+    This is the Dask task. The worker is this process's persistent one (:func:`_runner`): it
+    keeps its imports and the unpacked system from one task to the next, and a run that
+    crashes or hangs it fails alone, the next task getting a fresh worker. The run's files go
+    to a temporary folder on the executing host, removed afterwards; a run that does not
+    complete keeps the tail of its worker log in the row (``log_tail``).
     """
     ssp = job.options.get("ssp")
     if job.engine == "cosim" and ssp is not None and not Path(ssp).exists():
@@ -33,7 +37,7 @@ def run_job(job: Job) -> dict:
                                 "the FMUs must be on a path every worker can read")
     with tempfile.TemporaryDirectory(prefix="backhoe_study_") as tmp:
         mine = replace(job, out=tmp, plot=False)
-        runner = Runner(1)
+        runner = _runner()
         _ACTIVE.add(runner)
         try:
             rows = runner.run([mine])
@@ -55,6 +59,18 @@ def run_job(job: Job) -> dict:
 
 _ACTIVE: set = set()
 """The runners of the tasks running in this (Dask worker) process."""
+
+_RUNNERS = threading.local()
+
+
+def _runner() -> Runner:
+    """This thread's persistent runner of one worker (a Dask worker runs one task per thread
+    at a time), closed at the end of the process."""
+    runner = getattr(_RUNNERS, "runner", None)
+    if runner is None:
+        runner = _RUNNERS.runner = Runner(1, persistent=True)
+        atexit.register(runner.close)
+    return runner
 
 
 def stop_active_runs() -> int:
