@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 import sys
+from array import array
 from operator import attrgetter
 from operator import le as _le
 from typing import Any, ClassVar
@@ -112,6 +113,32 @@ def _reader(names):
     return _single(names[0]) if len(names) == 1 else attrgetter(*names)
 
 
+def _setter(names):
+    """``set(d, values)``: ``d[name] = value`` for ``names`` and ``values`` pairwise, as one
+    unpacking assignment (a third of the time of ``d.update(zip(names, values))``)."""
+    names = tuple(names)
+    if not all(n.isidentifier() for n in names):
+        raise ValueError(f"not attribute names: {names}")
+    if not names:
+        return lambda d, values: None
+    namespace: dict = {}
+    targets = ", ".join(f"d[{n!r}]" for n in names)
+    exec(f"def set(d, values):\n    {targets}, = values\n", namespace)  # noqa: S102
+    return namespace["set"]
+
+
+def _runs(table: dict[int, str], vrs) -> tuple:
+    """``vrs`` as runs of consecutive value references: ``(first, end, names, reader)``."""
+    runs: list[list[int]] = []
+    for vr in sorted(vrs):
+        if runs and runs[-1][-1] == vr - 1:
+            runs[-1].append(vr)
+        else:
+            runs.append([vr])
+    return tuple((r[0], r[-1] + 1, tuple(table[v] for v in r), _reader(table[v] for v in r))
+                 for r in runs)
+
+
 class UnitReal(Real):
     """A pythonfmu ``Real`` that also writes its unit, ``min``/``max`` and ``nominal``."""
 
@@ -145,6 +172,9 @@ class BackhoeSlave(Fmi2Slave):
 
     #: output name -> names of the inputs it depends on directly (within a step)
     output_dependencies: ClassVar[dict[str, tuple[str, ...]]] = {}
+    #: outputs that :meth:`on_read` computes when they are read (besides those with direct
+    #: dependencies): the FMU binary never serves them from its value array
+    computed_on_read: ClassVar[tuple[str, ...]] = ()
     #: unknowns at the end of initialisation (outputs, calculated parameters) -> inputs they
     #: depend on; defaults to "every output depends on no input"
     initial_dependencies: ClassVar[dict[str, tuple[str, ...]]] = {}
@@ -170,6 +200,7 @@ class BackhoeSlave(Fmi2Slave):
         self._in_init = False
         self._init_stale = True   # a value was set since the component was last built
         self._initialized = False
+        self._fmi_values = None   # the binary's array of the Real values, once it asks for it
         self.time = 0.0
 
     # ------------------------------------------------------------------ declaration
@@ -357,6 +388,8 @@ class BackhoeSlave(Fmi2Slave):
             self.log(f"{self.instance_name}: initialisation failed: {exc}", Fmi2Status.error)
             raise
         self._in_init = False
+        if self._fmi_values is not None:
+            self._fmi_push(everything=True)
 
     def terminate(self) -> None:
         for name, (count, excess) in self._clamped.items():
@@ -366,12 +399,16 @@ class BackhoeSlave(Fmi2Slave):
                      Fmi2Status.warning)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        # with the binary's value array the inputs come from it, and the values go back to it
+        # (whatever the outcome: a failed step leaves them as they are)
+        buffered = self._fmi_values is not None
+        inputs = self._fmi_pull() if buffered else None
         try:
             t, h = on_grid(float(current_time)), float(step_size)
             if not 0.0 < h <= _MAX:
                 raise InputRangeError(f"step size must be > 0 s, got {step_size!r}")
             h = on_grid(h) or h  # a step below 1 ns stays as it is
-            self.check_inputs(t)
+            self.check_inputs(t, inputs)
             rollback = self.rollback_on_bad_output
             if rollback:
                 saved = self.model_state()
@@ -389,18 +426,28 @@ class BackhoeSlave(Fmi2Slave):
                     self.__dict__.update(zip(self._outputs, outputs, strict=True))
                 raise InputRangeError(
                     "non-finite output(s) " + ", ".join(bad) + "; step rejected")
+            if buffered:
+                self._fmi_publish(values)
         except (InputRangeError, ParameterError, ValueError, ArithmeticError) as exc:
+            if buffered:
+                self._fmi_push()
             self.log(f"{self.instance_name} at t = {current_time:.6g} s: {exc}",
                      Fmi2Status.error)
             return False
+        except BaseException:
+            if buffered:
+                self._fmi_push()
+            raise
         self.time = on_grid(t + h)
         return True
 
-    def check_inputs(self, t: float) -> None:
+    def check_inputs(self, t: float, values: list | None = None) -> None:
         """Check every real input: finite, and inside its range up to the clamp tolerance.
 
         Values inside the tolerance band are clamped (attribute updated); anything else raises
-        :class:`InputRangeError` naming the variable, value and range.
+        :class:`InputRangeError` naming the variable, value and range. ``values`` are the
+        inputs in the order of their declaration, when the caller has them (read from the
+        binary's array).
         """
         checked = self._checked
         if not checked:
@@ -412,7 +459,8 @@ class BackhoeSlave(Fmi2Slave):
             self._highs = tuple(c[2] for c in checked)
         # fast path: lo <= value <= hi for every input, compared in C (NaN and inf fail it:
         # the bounds are finite), the details only when something is off
-        values = self._read_inputs(self)
+        if values is None:
+            values = self._read_inputs(self)
         if all(map(_le, self._lows, values)) and all(map(_le, values, self._highs)):
             return
         for value, (name, lo, hi, tol) in zip(values, checked, strict=True):
@@ -456,6 +504,8 @@ class BackhoeSlave(Fmi2Slave):
             record[0] += 1
             record[1] = max(record[1], excess)
         setattr(self, name, clamped)
+        if self._fmi_values is not None:   # the binary's array holds what the slave uses
+            self._fmi_values[self._fmi_vr[name]] = clamped
 
     # ------------------------------------------------------------------ to implement
     def initialize(self) -> None:
@@ -490,7 +540,84 @@ class BackhoeSlave(Fmi2Slave):
         self._initialized, self._in_init, self._init_stale = state["flags"]
         if state["model"] is not None:
             self.set_model_state(state["model"])
+        if self._fmi_values is not None:
+            self._fmi_push(everything=True)
 
+    # ------------------------------------------------------------------ values in the binary
+    # The FMU binary (fmus/native/pyfmi2.c, "Values in the binary") keeps the Real values in
+    # an array of this slave, so that in Step Mode fmi2SetReal of in-range inputs and
+    # fmi2GetReal do not enter Python: do_step reads the inputs from the array first and
+    # writes the values back after; the binary calls _fmi_pull before any other Python call
+    # after it set inputs there. Hosts that run the slave without the binary never ask.
+    def _fmi_buffer_layout(self):
+        """``(array, address, n, kinds, lows, highs)``: a ctypes array of ``n`` doubles
+        indexed by value reference; per reference its kind (0 not in the array, 1 input, 2
+        output or local, 3 parameter, 4 an output that depends directly on inputs, computed
+        when read by :meth:`on_read`: always read through Python) and an input's range (the
+        step's fast check)."""
+        import ctypes
+
+        table = self._real_tables()[0]
+        if not table:
+            return None
+        n = max(table) + 1
+        kinds, lows, highs = [0] * n, [0.0] * n, [0.0] * n
+        for vr, name in table.items():
+            causality = self.vars[vr].causality
+            if causality == Fmi2Causality.input:
+                lo, hi, _ = self._ranges[name]
+                kinds[vr], lows[vr], highs[vr] = 1, max(lo, -_MAX), min(hi, _MAX)
+            elif causality == Fmi2Causality.parameter:
+                kinds[vr] = 3
+            else:
+                computed = self.output_dependencies.get(name) or name in self.computed_on_read
+                kinds[vr] = 4 if computed else 2
+        array = (ctypes.c_double * n)()
+        self._fmi_values = memoryview(array).cast("B").cast("d")
+        # runs of consecutive value references: one slice copy each
+        self._fmi_inputs = _runs(table, [vr for vr in table if kinds[vr] == 1])
+        self._fmi_changing = _runs(table, [vr for vr in table if kinds[vr] in (2, 4)])
+        self._fmi_all = _runs(table, list(table))
+        self._fmi_vr = {name: vr for vr, name in table.items()}
+        in_vrs = [self._fmi_vr[n] for n in self._inputs]
+        self._fmi_set_inputs = _setter(table[vr] for vr in sorted(in_vrs))
+        self._fmi_inputs_in_order = in_vrs == sorted(in_vrs)
+        self._read_inputs = _reader(self._inputs)
+        out_vrs = [self._fmi_vr[n] for n in self._outputs]
+        changing = sorted(vr for vr in table if kinds[vr] in (2, 4))
+        one_run = out_vrs == changing and out_vrs == list(range(out_vrs[0], out_vrs[-1] + 1)) \
+            if out_vrs else False
+        self._fmi_outputs_run = (out_vrs[0], out_vrs[-1] + 1) if one_run else None
+        self._fmi_push(everything=True)
+        return array, ctypes.addressof(array), n, kinds, lows, highs
+
+    def _fmi_pull(self) -> list:
+        """The inputs from the binary's array into the attributes; returns them in the order
+        of their declaration."""
+        values = self._fmi_values
+        runs = self._fmi_inputs
+        if len(runs) == 1:                       # the usual layout: one slice
+            got = values[runs[0][0]:runs[0][1]].tolist()
+        else:
+            got = [x for lo, hi, _, _ in runs for x in values[lo:hi].tolist()]
+        self._fmi_set_inputs(self.__dict__, got)
+        return got if self._fmi_inputs_in_order else list(self._read_inputs(self))
+
+    def _fmi_publish(self, outputs) -> None:
+        """After a step: its ``outputs`` (in the order of their declaration) and the locals
+        into the binary's array."""
+        if self._fmi_outputs_run is not None:
+            lo, hi = self._fmi_outputs_run
+            self._fmi_values[lo:hi] = array("d", outputs)
+        else:
+            self._fmi_push()
+
+    def _fmi_push(self, everything: bool = False) -> None:
+        """The attributes into the binary's array: the outputs and locals (after a step), or
+        every Real."""
+        values = self._fmi_values
+        for lo, hi, _, read in (self._fmi_all if everything else self._fmi_changing):
+            values[lo:hi] = array("d", read(self))
 
 def choice(name: str, value: str, choices) -> str:
     """Check a string parameter against its allowed values; error names it."""

@@ -53,6 +53,7 @@ class BackhoeMechanics(BackhoeSlave):
                    "bucket) driven by four cylinder forces, in cylinder space (eq. 2.35)")
 
     output_dependencies = {**{n: () for n in _STATE_OUT}, **{n: _TOOL_F for n in _HOLD}}
+    computed_on_read = _HOLD
     initial_dependencies = {**{n: () for n in _STATE_OUT}, **{n: _TOOL_F for n in _HOLD}}
     rollback_on_bad_output = False  # the arm takes a step only when its new state is finite
 
@@ -112,7 +113,7 @@ class BackhoeMechanics(BackhoeSlave):
             self.add_real(name, C.output, "N", f"{what} cylinder force that holds the arm at "
                           "rest here (static load)", nominal=1e5)
         self._hold_vrs = frozenset(v.value_reference for v in self.vars.values()
-                                   if v.name in _HOLD)
+                                   if v.name in self.computed_on_read)
 
     def initialize(self) -> None:
         params = arm_from_settings(self.max_substep, **self.settings(ARM_SETTINGS))

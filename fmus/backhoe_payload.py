@@ -25,6 +25,7 @@ class Payload(BackhoeSlave):
     description = ("External load on the backhoe tool point: none, a heavy chain lifted "
                    "progressively, or a 250 kg pallet on a leash (thesis section 5.1)")
 
+    computed_on_read = ("f_x", "f_y")
     output_dependencies = {"f_x": (), "f_y": ("tool_y", "tool_vy"), "f_mean_x": (),
                            "f_mean_y": ()}
     initial_dependencies = {"f_x": (), "f_y": ("tool_y", "tool_vy"), "f_mean_x": (),
@@ -55,7 +56,7 @@ class Payload(BackhoeSlave):
         self.add_real("f_mean_y", C.output, "N",
                       "mean load force over the last step, y (impulse / step size)")
         self._out_vrs = frozenset(v.value_reference for v in self.vars.values()
-                                  if v.name in ("f_x", "f_y"))
+                                  if v.name in self.computed_on_read)
 
     def _force(self) -> tuple[float, float]:
         if self.model is None:

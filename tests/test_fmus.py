@@ -540,3 +540,67 @@ def test_the_call_floor_has_each_fmu_type_with_its_variables_and_an_idle_step(bu
         f.close()
     assert spool["floor"][1] == spool["floor"][0]
     assert spool["model"][1] != spool["model"][0]   # the model's spool opens in 50 ms
+
+
+# ---------------------------------------------------------------- values in the binary
+def _trace(path, fmu_type, seed, python_values, monkeypatch, init=None):
+    """A random Step Mode session of one FMU - inputs set inside, at the edge of and outside
+    their ranges and NaN, outputs read before steps (direct feedthrough), a state saved and
+    restored - as (call, status, values) records and the log."""
+    import random
+
+    from fmpy.fmi1 import FMICallException
+
+    monkeypatch.setenv("BACKHOE_FMU_PYTHON_VALUES", "1" if python_values else "0")
+    f = Fmu(path, fmu_type)
+    f.init(**(INIT[fmu_type] if init is None else init))
+    reals = [v for v in f.md.modelVariables if v.type == "Real"]
+    inputs = [v for v in reals if v.causality == "input"]
+    readable = [v.valueReference for v in reals]
+    rng = random.Random(seed)
+    records = []
+
+    def call(name, fn, *args):
+        try:
+            result = fn(*args)
+            records.append((name, "ok", repr(result)))
+        except FMICallException as exc:
+            records.append((name, "status", exc.status))
+
+    state = None
+    for k in range(60):
+        for v in rng.sample(inputs, rng.randint(0, len(inputs))):
+            start = float(v.start or 0.0)
+            lo = float(v.min) if v.min is not None else start - 1.0
+            hi = float(v.max) if v.max is not None else start + 1.0
+            r = rng.random()
+            value = (math.nan if r < 0.03 else hi + 1e-9 * (1 + abs(hi)) if r < 0.08
+                     else lo - 10.0 * (1 + abs(lo)) if r < 0.1
+                     else start + (rng.random() - 0.5) * 0.02 * (hi - lo))
+            call("set", f.fmu.setReal, [v.valueReference], [value])
+        if rng.random() < 0.3:
+            call("get before step", f.fmu.getReal, readable)
+        if k == 20:
+            state = f.fmu.getFMUstate()
+        if k == 40 and state is not None:
+            call("set state", f.fmu.setFMUstate, state)
+        call("step", f.fmu.doStep, k * H, H)
+        call("get", f.fmu.getReal, readable)
+    if state is not None:
+        f.fmu.freeFMUstate(state)
+    f.close()
+    return records, f.messages
+
+
+@pytest.mark.parametrize("fmu_type, init", [(t, None) for t in FMU_TYPES]
+                         + [("Payload", {"kind": "chain", "tool_y": -0.8})])
+def test_values_kept_in_the_binary_change_no_value_status_or_message(built, fmu_type, init,
+                                                                    monkeypatch):
+    """The binary's Step Mode fast path (set/get without Python) against every call in
+    Python: the same values to the last bit, the same statuses and the same log."""
+    for seed in (1, 2):
+        fast = _trace(built[fmu_type], fmu_type, seed, False, monkeypatch, init)
+        slow = _trace(built[fmu_type], fmu_type, seed, True, monkeypatch, init)
+        assert fast[0] == slow[0]
+        assert fast[1] == slow[1]
+        assert any(r[0] == "step" and r[1] == "ok" for r in fast[0])

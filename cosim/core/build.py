@@ -151,13 +151,17 @@ def build_all(out: str | Path | None = None, force: bool = False, quiet: bool = 
 
 
 FLOOR_WRAPPER = '''"""Call-floor variant of the {fmu_type} FMU, for the benchmark: the same
-variables, initialisation and transfers as the model, and a doStep that does no model work."""
+variables, initialisation and transfers as the model (the inputs read from and the values
+written to the binary's array around each step), and a step that does no model work."""
 
 from .{module} import {fmu_type} as _Model
 
 
 class {fmu_type}(_Model):
     def do_step(self, current_time, step_size):
+        if self._fmi_values is not None:
+            self._fmi_pull()
+            self._fmi_publish(self._read_outputs(self))
         self.time = current_time + step_size
         return True
 '''

@@ -296,6 +296,7 @@ typedef struct {
     double (*FloatAsDouble)(PyObject *);
     PyObject *(*LongFromLong)(long);
     long (*LongAsLong)(PyObject *);
+    void *(*LongAsVoidPtr)(PyObject *);
     PyObject *(*BoolFromLong)(long);
     PyObject *(*UnicodeFromString)(const char *);
     const char *(*UnicodeAsUTF8)(PyObject *);
@@ -343,6 +344,7 @@ static const struct { const char *name; size_t offset; } PY_SYMBOLS[] = {
     SYM(FloatAsDouble, "PyFloat_AsDouble"),
     SYM(LongFromLong, "PyLong_FromLong"),
     SYM(LongAsLong, "PyLong_AsLong"),
+    SYM(LongAsVoidPtr, "PyLong_AsVoidPtr"),
     SYM(BoolFromLong, "PyBool_FromLong"),
     SYM(UnicodeFromString, "PyUnicode_FromString"),
     SYM(UnicodeAsUTF8, "PyUnicode_AsUTF8"),
@@ -725,6 +727,29 @@ static const char *METHODS[M_COUNT] = {
     "set_boolean", "get_string", "set_string", "_get_fmu_state", "_set_fmu_state",
 };
 
+/* Values in the binary. A slave that offers ``_fmi_buffer_layout()`` (the project's
+ * ``BackhoeSlave``) keeps every Real variable also in an array of doubles it owns (a ctypes
+ * array, indexed by value reference) whose address it gives to the binary. In Step Mode
+ * ``fmi2SetReal`` of inputs inside their declared range and ``fmi2GetReal`` then copy from and
+ * to that array without entering Python; the slave reads its inputs from the array at the
+ * start of ``do_step`` and writes its variables back after it. Everything else - Instantiated
+ * and Initialization Mode, a value out of range, NaN or infinite (the slave's checks give
+ * their messages and clamps), an unknown reference, a parameter set, a read of an output that
+ * depends directly on inputs (computed when read: KIND_FEEDTHROUGH) - takes the Python path
+ * as before, the slave first updated from the array (``_fmi_pull``) when inputs were set
+ * there. ``BACKHOE_FMU_PYTHON_VALUES=1`` at fmi2Instantiate keeps every call in Python. */
+enum { KIND_NONE, KIND_INPUT, KIND_OTHER, KIND_PARAMETER, KIND_FEEDTHROUGH };
+
+typedef struct {
+    PyObject *array, *pull;  /* the slave's array (kept alive) and its _fmi_pull */
+    double *v;               /* the array's doubles, n of them */
+    unsigned char *kind;     /* per value reference: KIND_* */
+    double *lo, *hi;         /* an input's range (finite) */
+    size_t n;
+    int valid;               /* the array holds the slave's values: Step Mode after init */
+    int stale;               /* inputs were set in the array only: pull before Python runs */
+} Values;
+
 typedef struct {
     PyObject *cls, *slave, *log_queue;
     PyObject *method[M_COUNT];
@@ -737,6 +762,7 @@ typedef struct {
     char **categories;
     size_t ncategories;
     double last_successful_time;
+    Values values; /* the Real values kept in the binary, see "Values in the binary" */
 } Instance;
 
 static void no_logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c,
@@ -911,11 +937,118 @@ static void release_slave(Instance *in)
             py.DecRef(in->method[i]);
         in->method[i] = NULL;
     }
-    PyObject *objs[] = {in->log_queue, in->slave, in->strings};
-    for (size_t k = 0; k < 3; k++)
+    PyObject *objs[] = {in->log_queue, in->slave, in->strings, in->values.array,
+                        in->values.pull};
+    for (size_t k = 0; k < 5; k++)
         if (objs[k])
             py.DecRef(objs[k]);
     in->log_queue = in->slave = in->strings = NULL;
+    free(in->values.kind);
+    free(in->values.lo);
+    free(in->values.hi);
+    memset(&in->values, 0, sizeof in->values);
+}
+
+/* Item ``i`` of the sequence ``seq`` as a double / a long (GIL held); -1 on error. */
+static int item_double(PyObject *seq, Py_ssize_t i, double *out)
+{
+    PyObject *o = py.SequenceGetItem(seq, i);
+    if (o == NULL)
+        return -1;
+    *out = py.FloatAsDouble(o);
+    py.DecRef(o);
+    return (*out == -1.0 && py.ErrOccurred()) ? -1 : 0;
+}
+
+static int item_long(PyObject *seq, Py_ssize_t i, long *out)
+{
+    PyObject *o = py.SequenceGetItem(seq, i);
+    if (o == NULL)
+        return -1;
+    *out = py.LongAsLong(o);
+    py.DecRef(o);
+    return (*out == -1 && py.ErrOccurred()) ? -1 : 0;
+}
+
+/* Take the slave's value array, if it offers one (GIL held); 0 on success or when it offers
+ * none, -1 with the failure logged. */
+static int attach_values(Instance *in)
+{
+    Values *vals = &in->values;
+    char off[8];
+    if (env_utf8("BACKHOE_FMU_PYTHON_VALUES", off, sizeof off) != NULL && strcmp(off, "1") == 0)
+        return 0; /* asked to keep every call in Python (tests, comparisons) */
+    PyObject *fn = py.GetAttrString(in->slave, "_fmi_buffer_layout");
+    if (fn == NULL) {
+        py.ErrClear();
+        return 0; /* another pythonfmu slave: every call goes to Python */
+    }
+    /* (array, address, n, kinds, lows, highs) */
+    PyObject *layout = py.CallNoArgs(fn), *f[6] = {NULL};
+    py.DecRef(fn);
+    if (layout == py.None) { /* no Real variables */
+        py.DecRef(layout);
+        return 0;
+    }
+    int ok = layout != NULL && py.SequenceSize(layout) == 6;
+    for (Py_ssize_t k = 0; ok && k < 6; k++)
+        ok = (f[k] = py.SequenceGetItem(layout, k)) != NULL;
+    long n = 0;
+    if (ok) {
+        n = py.LongAsLong(f[2]);
+        vals->v = (double *)py.LongAsVoidPtr(f[1]);
+        ok = !py.ErrOccurred() && n > 0 && vals->v != NULL && py.SequenceSize(f[3]) == n
+             && py.SequenceSize(f[4]) == n && py.SequenceSize(f[5]) == n;
+    }
+    if (ok) {
+        vals->n = (size_t)n;
+        vals->kind = calloc(vals->n, 1);
+        vals->lo = calloc(vals->n, sizeof(double));
+        vals->hi = calloc(vals->n, sizeof(double));
+        ok = vals->kind && vals->lo && vals->hi;
+    }
+    for (long i = 0; ok && i < n; i++) {
+        long k;
+        ok = item_long(f[3], i, &k) == 0 && item_double(f[4], i, &vals->lo[i]) == 0
+             && item_double(f[5], i, &vals->hi[i]) == 0 && k >= KIND_NONE
+             && k <= KIND_FEEDTHROUGH;
+        if (ok)
+            vals->kind[i] = (unsigned char)k;
+    }
+    if (ok)
+        ok = (vals->pull = py.GetAttrString(in->slave, "_fmi_pull")) != NULL;
+    if (ok) {
+        vals->array = f[0];
+        f[0] = NULL; /* kept: the doubles live in it */
+    }
+    for (int k = 0; k < 6; k++)
+        if (f[k])
+            py.DecRef(f[k]);
+    if (layout)
+        py.DecRef(layout);
+    if (!ok) {
+        if (py.ErrOccurred())
+            py_failed(in, "fmi2Instantiate: the slave's value array", fmi2Error);
+        else
+            logf_(in, fmi2Error, "fmi2Instantiate: the slave's value array is malformed");
+        return -1;
+    }
+    return 0;
+}
+
+/* Update the slave from the value array before Python runs (GIL held); 0 on success. */
+static int pull_values(Instance *in, const char *where)
+{
+    if (!in->values.stale)
+        return 0;
+    PyObject *r = py.CallNoArgs(in->values.pull);
+    if (r == NULL) {
+        py_failed(in, where, fmi2Error);
+        return -1;
+    }
+    py.DecRef(r);
+    in->values.stale = 0;
+    return 0;
 }
 
 /* Create the slave object from the class (GIL held); 0 on success, logged otherwise. */
@@ -951,6 +1084,8 @@ static int create_slave(Instance *in)
         logf_(in, fmi2Error, "fmi2Instantiate: the slave has no do_step method");
         return -1;
     }
+    if (attach_values(in) != 0)
+        return -1;
     drain_log(in);
     return 0;
 }
@@ -1197,7 +1332,10 @@ static PyObject *call_method(Instance *in, int method, const char *where, PyObje
     int made = 1;
     for (size_t i = 0; i < nargs; i++)
         made &= args[i] != NULL;
-    if (m == NULL)
+    /* do_step reads its inputs from the value array itself */
+    if (made && method != M_STEP && pull_values(in, where) != 0)
+        made = 0, m = NULL;
+    else if (m == NULL)
         logf_(in, fmi2Error, "%s: the slave has no method %s", where, METHODS[method]);
     else if (made)
         r = py.Vectorcall(m, args, nargs, NULL);
@@ -1258,6 +1396,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
     Instance *in = c;
     if (!in_mode(in, "fmi2EnterInitializationMode", ALLOW(MODE_INSTANTIATED)))
         return fmi2Error;
+    in->values.valid = 0;
     fmi2Status st = simple_call(in, M_ENTER, "fmi2EnterInitializationMode", NULL, 0);
     in->mode = st <= fmi2Warning ? MODE_INIT : MODE_FAILED;
     return st;
@@ -1270,6 +1409,9 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
         return fmi2Error;
     fmi2Status st = simple_call(in, M_EXIT, "fmi2ExitInitializationMode", NULL, 0);
     in->mode = st <= fmi2Warning ? MODE_STEP : MODE_FAILED;
+    /* the slave wrote every value into the array at the end of its initialisation */
+    in->values.valid = in->values.array != NULL && in->mode == MODE_STEP;
+    in->values.stale = 0;
     return st;
 }
 
@@ -1284,6 +1426,7 @@ fmi2Status fmi2Terminate(fmi2Component c)
         return fmi2Error;
     fmi2Status st = simple_call(in, M_TERMINATE, "fmi2Terminate", NULL, 0);
     in->mode = MODE_TERMINATED;
+    in->values.valid = 0;
     return st == fmi2Warning ? fmi2OK : st;
 }
 
@@ -1403,6 +1546,16 @@ static int conv_string(Instance *in, PyObject *o, size_t i, void *out)
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[])
 {
+    Instance *in = c;
+    const Values *v = in ? &in->values : NULL;
+    if (v && v->valid && in->mode == MODE_STEP && vr && value) {
+        size_t i = 0;
+        for (; i < nvr && vr[i] < v->n && v->kind[vr[i]] != KIND_NONE
+               && v->kind[vr[i]] != KIND_FEEDTHROUGH; i++)
+            value[i] = v->v[vr[i]];
+        if (i == nvr)
+            return fmi2OK; /* no Python */
+    }
     return get_values(c, M_GET_REAL, "fmi2GetReal", vr, nvr, conv_real, value);
 }
 
@@ -1490,7 +1643,33 @@ static fmi2Status set_values(Instance *in, int method, const char *where,
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[])
 {
-    return set_values(c, M_SET_REAL, "fmi2SetReal", vr, nvr, value, mk_real);
+    Instance *in = c;
+    Values *v = in ? &in->values : NULL;
+    if (v == NULL || v->array == NULL || vr == NULL || value == NULL)
+        return set_values(c, M_SET_REAL, "fmi2SetReal", vr, nvr, value, mk_real);
+    size_t i = 0;
+    if (v->valid && in->mode == MODE_STEP) {
+        /* inputs inside their range (NaN fails the test): into the array, no Python */
+        for (; i < nvr; i++) {
+            fmi2ValueReference r = vr[i];
+            if (r >= v->n || v->kind[r] != KIND_INPUT || !(v->lo[r] <= value[i]
+                                                           && value[i] <= v->hi[r]))
+                break;
+        }
+        if (i == nvr) {
+            for (i = 0; i < nvr; i++)
+                v->v[vr[i]] = value[i];
+            v->stale = 1;
+            return fmi2OK;
+        }
+    }
+    fmi2Status st = set_values(c, M_SET_REAL, "fmi2SetReal", vr, nvr, value, mk_real);
+    if (st <= fmi2Warning && v->valid) { /* the slave took them: the array follows */
+        for (i = 0; i < nvr; i++)
+            if (vr[i] < v->n && v->kind[vr[i]] != KIND_NONE)
+                v->v[vr[i]] = value[i];
+    }
+    return st;
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -1547,7 +1726,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
     py.IncRef((PyObject *)FMUstate);
     PyObject *a[1] = {(PyObject *)FMUstate};
     PyObject *r = call_method(in, M_SET_STATE, "fmi2SetFMUstate", a, 1);
-    fmi2Status st = r ? fmi2OK : fmi2Error;
+    fmi2Status st = r ? fmi2OK : fmi2Error; /* the slave wrote the restored values into the array */
     if (r)
         py.DecRef(r);
     st = finish(in, st);
@@ -1636,6 +1815,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       py.FloatFromDouble(communicationStepSize)};
     PyObject *r = call_method(in, M_STEP, "fmi2DoStep", a, 2);
     fmi2Status st = fmi2Error;
+    /* do_step read the inputs from the array and wrote its values back, whatever the outcome */
+    in->values.stale = 0;
     if (r != NULL) {
         int ok = py.IsTrue(r);
         py.DecRef(r);
