@@ -604,3 +604,24 @@ def test_values_kept_in_the_binary_change_no_value_status_or_message(built, fmu_
         assert fast[0] == slow[0]
         assert fast[1] == slow[1]
         assert any(r[0] == "step" and r[1] == "ok" for r in fast[0])
+
+
+def test_the_stock_pythonfmu_floor_builds_and_runs_in_our_master(built, tmp_path):
+    """``python -m cosim bench``'s stock floor: nine FMUs of pythonfmu's own builder and
+    binary, with the model's variables and no units or dependencies declared - a system file
+    of FMUs that declare neither (an SSD without Units; outputs that depend on every input, as
+    FMI 2.0 reads a missing ``dependencies``) - run by our master."""
+    from cosim.core.build import build_stock_floor
+    from cosim.core.engine import run_cosim
+
+    stock = build_stock_floor(built, tmp_path / "stock")
+    for fmu_type in FMU_TYPES:
+        md = read_model_description(stock[fmu_type])
+        assert md.modelName == fmu_type
+        with zipfile.ZipFile(stock[fmu_type]) as z:
+            assert not any("backhoe_fmu_" in n for n in z.namelist())   # pythonfmu's own
+        assert [v.name for v in md.modelVariables] == [
+            v.name for v in read_model_description(built[fmu_type]).modelVariables]
+    r = run_cosim("progressive", "vff-pi-hp", duration=0.2, ssp=stock.ssp)
+    assert r.error is None and r.n == 201
+    assert max(r.x_dipper) == min(r.x_dipper)      # nothing moves: no model work

@@ -10,6 +10,9 @@ alternating, ``repeats`` times each:
 - **floor**: the same system of FMUs with the same variables, connections, initialisation and
   transfers, whose ``doStep`` does no model work (:func:`cosim.core.build.build_floor`): what the
   FMI calls into nine pythonfmu slaves and the master cost by themselves;
+- **stock**: nine FMUs built by pythonfmu's own builder and binary with the model's variables
+  and an empty ``do_step`` (:func:`cosim.core.build.build_stock_floor`): the floor of the same
+  system on pythonfmu's FMI layer (``stock_floor_rtf``);
 - **baseline** (``--baseline DIR``): the system file of another build, e.g. of an older
   version of this project, for before/after figures measured in one run;
 
@@ -74,7 +77,7 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
     """Measure (see the module docstring); the figures, also written to ``bench.json``."""
     from components import native
     from components.experiments import get_scenario
-    from cosim.core.build import build_all, build_floor
+    from cosim.core.build import build_all, build_floor, build_stock_floor
     from cosim.core.engine import run_cosim
     from cosim.core.system import variant_name
     from cosim.reference import ReferenceSimulation
@@ -82,7 +85,9 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
     duration = get_scenario(scenario).duration if duration is None else float(duration)
     model = build_all(build_dir, quiet=True)
     floor = build_floor(model.ssp.parent)
-    systems = {"cosim": (model.ssp, None), "python": (model.ssp, "0"), "floor": (floor.ssp, None)}
+    stock = build_stock_floor(model)
+    systems = {"cosim": (model.ssp, None), "python": (model.ssp, "0"), "floor": (floor.ssp, None),
+               "stock": (stock.ssp, None)}
     if baseline is not None:
         systems["baseline"] = (_resolve_ssp(baseline), None)
     runs: dict[str, list] = {k: [] for k in systems}
@@ -101,6 +106,7 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
         "scenario": scenario, "controller": controller, "sim_time_s": duration,
         "repeats": repeats, "kernels": native.status(),
         "cosim_rtf": rtf["cosim"], "python_rtf": rtf["python"], "floor_rtf": rtf["floor"],
+        "stock_floor_rtf": rtf["stock"],
         **({"baseline_rtf": rtf["baseline"], "baseline_ssp": str(systems["baseline"][0])}
            if baseline is not None else {}),
         "rtf_all": {k: [r.wall_time / duration for r in v] for k, v in runs.items()},
@@ -113,6 +119,7 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
         "machine": platform.platform(), "python": platform.python_version(),
     }
     doc["ratio_to_floor"] = doc["cosim_rtf"] / doc["floor_rtf"]
+    doc["ratio_to_stock_floor"] = doc["cosim_rtf"] / doc["stock_floor_rtf"]
     doc["python_ratio_to_floor"] = doc["python_rtf"] / doc["floor_rtf"]
     if libcosim:
         doc["libcosim_rtf"] = _libcosim_rtf(model.folder, variant_name(scenario, controller),
@@ -174,6 +181,9 @@ def format_bench(doc: dict) -> str:
         f"(the same FMUs and master, no model work)",
         f"cosim / floor                   {doc['ratio_to_floor']:.2f}  "
         f"(Python kernels {doc['python_ratio_to_floor']:.2f})",
+        f"stock pythonfmu floor RTF       {doc['stock_floor_rtf']:.3f}  (nine pythonfmu FMUs, "
+        f"the same variables, an empty do_step)",
+        f"cosim / stock floor             {doc['ratio_to_stock_floor']:.2f}",
     ]
     if "baseline_rtf" in doc:
         lines.append(f"baseline real-time factor       {doc['baseline_rtf']:.3f}  "
@@ -189,14 +199,15 @@ def format_bench(doc: dict) -> str:
             if f"{key}_rtf" in doc:
                 lines.append(f"  {what:<30}{doc[f'{key}_rtf']:.3f}  (dipper position "
                              f"{doc[f'{key}_position_rms_difference_m'] * 1e3:.2g} mm RMS "
-                             "from the compiled Radau)")
+                             "from the CVODE reference)")
         lines.append(f"dipper position RMS difference  "
                      f"{doc['position_rms_difference_m'] * 1e3:.4f} mm; RMS tracking error "
                      f"{doc['rms_error_cosim_m']:.4g} m (cosim) vs "
                      f"{doc['rms_error_reference_m']:.4g} m (reference)")
-    names = [k for k in ("baseline", "python", "cosim", "floor")
+    names = [k for k in ("baseline", "python", "cosim", "floor", "stock")
              if k in next(iter(doc["us_per_step"].values()))]
-    head = {"baseline": "baseline", "python": "python", "cosim": "compiled", "floor": "floor"}
+    head = {"baseline": "baseline", "python": "python", "cosim": "compiled", "floor": "floor",
+            "stock": "stock"}
     lines.append("\nus per 1 ms step in each instance's FMU calls")
     lines.append(f"{'instance':<10}" + "".join(f"{head[k]:>10}" for k in names)
                  + f"{'model':>8}")

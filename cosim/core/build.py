@@ -184,6 +184,49 @@ def build_floor(out: str | Path | None = None, quiet: bool = True) -> Built:
     return _build_set(out / "floor", wrappers, False, quiet, ())
 
 
+def stock_floor_source(fmu_type: str, fmu: Path) -> str:
+    """A stock pythonfmu slave with the variables of the FMU ``fmu`` (names, types,
+    causalities, variabilities, start values) and a ``do_step`` that does nothing."""
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu))
+    convert = {"Real": float, "Integer": int, "String": str}
+    lines = [f'"""Stock pythonfmu floor of the {fmu_type} FMU (python -m cosim bench)."""', "",
+             "from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, "
+             "String", "", "", f"class {fmu_type}(Fmi2Slave):",
+             "    def __init__(self, **kwargs):", "        super().__init__(**kwargs)"]
+    for v in md.modelVariables:
+        if v.type not in convert or not v.name.isidentifier():
+            raise BuildError(f"{fmu_type}: variable {v.name!r} ({v.type}) has no stock "
+                             "pythonfmu counterpart")
+        start = convert[v.type](v.start) if v.start is not None else convert[v.type]()
+        lines += [f"        self.{v.name} = {start!r}",
+                  f"        self.register_variable({v.type}({v.name!r}, "
+                  f"causality=Fmi2Causality.{v.causality}, "
+                  f"variability=Fmi2Variability.{v.variability}))"]
+    lines += ["", "    def do_step(self, current_time, step_size):", "        return True", ""]
+    return "\n".join(lines)
+
+
+def build_stock_floor(model: Built, out: str | Path | None = None) -> Built:
+    """The stock call floor (``<out>/stock``, default beside the model's build): nine FMUs
+    built by pythonfmu's own builder and binary, with the model's variables and a ``do_step``
+    that does nothing, and the system file of them - what the same system costs with
+    pythonfmu's FMI layer instead of this project's (``python -m cosim bench``)."""
+    from pythonfmu.builder import FmuBuilder
+
+    folder = Path(out) if out is not None else model.ssp.parent / "stock"
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    for fmu_type, fmu in model.fmus.items():
+        script = folder / f"{fmu_type}.py"
+        script.write_text(stock_floor_source(fmu_type, fmu))
+        paths[fmu_type] = Path(FmuBuilder.build_FMU(script, dest=folder / f"{fmu_type}.fmu"))
+    ssp = folder / SSP_NAME
+    write_ssp(ssp, system_files(paths), paths, folder / backhoe.SYSTEM_NAME)
+    return Built(paths, ssp, folder / backhoe.SYSTEM_NAME)
+
+
 def _build_set(out, wrappers: dict[str, tuple[Path, tuple[Path, ...]]], force: bool,
                quiet: bool, compiler_flags: tuple[str, ...],
                parameters: dict | None = None) -> Built:

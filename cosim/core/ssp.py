@@ -422,9 +422,16 @@ def read_fmu(path: Path, component: str) -> FmuSpec:
                                       v.variability, v.unit, v.start, _bound(v.min),
                                       _bound(v.max))
                  for v in md.modelVariables}
-    init = {d.name for u in md.initialUnknowns for d in u.dependencies
-            if d.causality == "input"}
-    feedthrough = {d.name for u in md.outputs for d in u.dependencies if d.causality == "input"}
+    inputs = [v for v in md.modelVariables if v.causality == "input"]
+
+    def depends(unknowns) -> set[str]:
+        # FMI 2.0: an Unknown without a dependencies attribute depends on every known
+        return {d.name for u in unknowns
+                for d in (inputs if u.dependencies is None else u.dependencies)
+                if d.causality == "input"}
+
+    init = depends(md.initialUnknowns)
+    feedthrough = depends(md.outputs)
     return FmuSpec(path, md.coSimulation.modelIdentifier, md.guid,
                    bool(md.coSimulation.canGetAndSetFMUstate), variables,
                    frozenset(init - feedthrough))
@@ -657,7 +664,8 @@ def write_ssd(name: str, instances: list[InstanceSpec], connections: list[Connec
         anns = SubElement(system, _q("ssd", "Annotations"))
         ann = SubElement(anns, _q("ssc", "Annotation"), {"type": COUPLING_ANNOTATION})
         SubElement(ann, _q("bc", "Coupling"), {"order": " ".join(order)})
-    udefs = SubElement(root, _q("ssd", "Units"))
+    # the schema wants at least one Unit in a Units element: none for FMUs that declare none
+    udefs = SubElement(root, _q("ssd", "Units")) if units else None
     for uname in sorted(units):
         ue = SubElement(udefs, _q("ssc", "Unit"), {"name": uname})
         bu = units[uname].baseUnit
