@@ -128,15 +128,15 @@ def _setter(names):
 
 
 def _runs(table: dict[int, str], vrs) -> tuple:
-    """``vrs`` as runs of consecutive value references: ``(first, end, names, reader)``."""
+    """The sorted value references ``vrs`` as runs of consecutive ones: ``(first, end,
+    reader)``, ``reader`` reading the attributes of the run."""
     runs: list[list[int]] = []
-    for vr in sorted(vrs):
+    for vr in vrs:
         if runs and runs[-1][-1] == vr - 1:
             runs[-1].append(vr)
         else:
             runs.append([vr])
-    return tuple((r[0], r[-1] + 1, tuple(table[v] for v in r), _reader(table[v] for v in r))
-                 for r in runs)
+    return tuple((r[0], r[-1] + 1, _reader(table[v] for v in r)) for r in runs)
 
 
 class UnitReal(Real):
@@ -575,19 +575,21 @@ class BackhoeSlave(Fmi2Slave):
         array = (ctypes.c_double * n)()
         self._fmi_values = memoryview(array).cast("B").cast("d")
         # runs of consecutive value references: one slice copy each
-        self._fmi_inputs = _runs(table, [vr for vr in table if kinds[vr] == 1])
-        self._fmi_changing = _runs(table, [vr for vr in table if kinds[vr] in (2, 4)])
-        self._fmi_all = _runs(table, list(table))
+        vrs = sorted(table)
+        inputs = [vr for vr in vrs if kinds[vr] == 1]
+        changing = [vr for vr in vrs if kinds[vr] in (2, 4)]
+        self._fmi_inputs = _runs(table, inputs)
+        self._fmi_changing = _runs(table, changing)
+        self._fmi_all = _runs(table, vrs)
         self._fmi_vr = {name: vr for vr, name in table.items()}
-        in_vrs = [self._fmi_vr[n] for n in self._inputs]
-        self._fmi_set_inputs = _setter(table[vr] for vr in sorted(in_vrs))
-        self._fmi_inputs_in_order = in_vrs == sorted(in_vrs)
+        self._fmi_set_inputs = _setter(table[vr] for vr in inputs)
+        self._fmi_inputs_in_order = [self._fmi_vr[n] for n in self._inputs] == inputs
         self._read_inputs = _reader(self._inputs)
-        out_vrs = [self._fmi_vr[n] for n in self._outputs]
-        changing = sorted(vr for vr in table if kinds[vr] in (2, 4))
-        one_run = out_vrs == changing and out_vrs == list(range(out_vrs[0], out_vrs[-1] + 1)) \
-            if out_vrs else False
-        self._fmi_outputs_run = (out_vrs[0], out_vrs[-1] + 1) if one_run else None
+        # the outputs, in the order of their declaration, are all that changes, in one run:
+        # a step's checked output values go into the array as they are
+        one_run = (len(self._fmi_changing) == 1
+                   and [self._fmi_vr[n] for n in self._outputs] == changing)
+        self._fmi_outputs_run = self._fmi_changing[0][:2] if one_run else None
         self._fmi_push(everything=True)
         return array, ctypes.addressof(array), n, kinds, lows, highs
 
@@ -599,7 +601,7 @@ class BackhoeSlave(Fmi2Slave):
         if len(runs) == 1:                       # the usual layout: one slice
             got = values[runs[0][0]:runs[0][1]].tolist()
         else:
-            got = [x for lo, hi, _, _ in runs for x in values[lo:hi].tolist()]
+            got = [x for lo, hi, _ in runs for x in values[lo:hi].tolist()]
         self._fmi_set_inputs(self.__dict__, got)
         return got if self._fmi_inputs_in_order else list(self._read_inputs(self))
 
@@ -616,8 +618,9 @@ class BackhoeSlave(Fmi2Slave):
         """The attributes into the binary's array: the outputs and locals (after a step), or
         every Real."""
         values = self._fmi_values
-        for lo, hi, _, read in (self._fmi_all if everything else self._fmi_changing):
+        for lo, hi, read in (self._fmi_all if everything else self._fmi_changing):
             values[lo:hi] = array("d", read(self))
+
 
 def choice(name: str, value: str, choices) -> str:
     """Check a string parameter against its allowed values; error names it."""

@@ -127,12 +127,20 @@ static void *lib_symbol(Library h, const char *name)
 }
 
 /* The python3XY.dll already in the process (a Python host), trying ``version`` first. */
+/* ``python3XY.dll`` for the version "3.XY" (empty when no version is known). */
+static void dll_name(const char *version, char *out, size_t n)
+{
+    int major = 0, minor = 0;
+    out[0] = '\0';
+    if (version && sscanf(version, "%d.%d", &major, &minor) == 2)
+        snprintf(out, n, "python%d%d.dll", major, minor);
+}
+
 static Library lib_python_of_process(const char *version)
 {
     char name[32];
-    int major = 0, minor = 0;
-    if (version && sscanf(version, "%d.%d", &major, &minor) == 2) {
-        snprintf(name, sizeof name, "python%d%d.dll", major, minor);
+    dll_name(version, name, sizeof name);
+    if (name[0] != '\0') {
         Library h = GetModuleHandleA(name);
         if (h != NULL)
             return h;
@@ -482,15 +490,6 @@ static int strip_components(char *path, int levels)
 }
 
 #ifdef _WIN32
-/* ``python3XY.dll`` for the version "3.XY" (empty when no version is known). */
-static void dll_name(const char *version, char *out, size_t n)
-{
-    int major = 0, minor = 0;
-    out[0] = '\0';
-    if (version && sscanf(version, "%d.%d", &major, &minor) == 2)
-        snprintf(out, n, "python%d%d.dll", major, minor);
-}
-
 /* The ``home`` key of the virtual environment's ``pyvenv.cfg`` in ``dir``, into ``out``. */
 static int venv_home(const char *dir, char *out, size_t n)
 {
@@ -1332,17 +1331,17 @@ static PyObject *call_method(Instance *in, int method, const char *where, PyObje
     int made = 1;
     for (size_t i = 0; i < nargs; i++)
         made &= args[i] != NULL;
-    /* do_step reads its inputs from the value array itself */
-    if (made && method != M_STEP && pull_values(in, where) != 0)
-        made = 0, m = NULL;
-    else if (m == NULL)
+    /* the slave updated from the value array first (do_step reads its inputs from it itself);
+     * a failed update is logged by pull_values */
+    int pulled = !made || method == M_STEP || pull_values(in, where) == 0;
+    if (m == NULL)
         logf_(in, fmi2Error, "%s: the slave has no method %s", where, METHODS[method]);
-    else if (made)
+    else if (made && pulled)
         r = py.Vectorcall(m, args, nargs, NULL);
     for (size_t i = 0; i < nargs; i++)
         if (args[i])
             py.DecRef(args[i]);
-    if (r == NULL && m != NULL)
+    if (r == NULL && m != NULL && pulled)
         py_failed(in, where, fmi2Error);
     return r;
 }
