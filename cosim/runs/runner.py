@@ -274,7 +274,6 @@ class Runner:
         pending = list(jobs)
         rows: dict[tuple, dict] = {}
         if self.persistent:
-            self.stopped_by = None
             if self._root is None or not self._root.is_dir():
                 self._root = Path(tempfile.mkdtemp(prefix="backhoe_runs_"))
             root, pool, self._pool = self._root, self._pool, []
@@ -330,7 +329,9 @@ class Runner:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
             if self.persistent:
-                self._pool = keep
+                # a stop ends the run it was asked during (or, asked before it started, this
+                # one); the next run starts afresh
+                self._pool, self.stopped_by = keep, None
             else:
                 shutil.rmtree(root, ignore_errors=True)
         return [rows[j.key] for j in jobs if j.key in rows]
