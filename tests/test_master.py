@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 from c_fmu.build_c_fmu import build_linear
 
-from cosim.core.master import CosimError, Execution, coupling_order
+from cosim.core import native_loop
+from cosim.core.master import CosimError, Execution, Sampler, coupling_order
 from cosim.core.ssp import ComponentSpec, ConnectionSpec, SystemSpec, check_system
 
 H = 0.01
@@ -42,14 +43,24 @@ def system(components: dict[str, tuple[Path, dict]], connections: list[tuple[str
     return spec, check_system(spec)
 
 
+@pytest.fixture(params=["native", "python"])
+def loop(request, monkeypatch):
+    """Each test of a run through the master's compiled loop and through its Python loop."""
+    if request.param == "native":
+        monkeypatch.setenv(native_loop.ENV, "1")   # the compiled loop, or an error
+        assert native_loop.library() is not None
+    else:
+        monkeypatch.setenv(native_loop.ENV, "0")
+    return request.param
+
+
 def run(spec, fmus, n, **kw):
     ex = Execution(spec, fmus, step_size=H, outputs={c: ["y", "x"] for c in spec.components},
                    **kw)
     ex.setup()
     try:
         ex.initialize()
-        for _ in range(n):
-            ex.do_step()
+        assert ex.advance(n) == n
         return ex, {name: {v: ex.output(name, v) for v in s.out_index}
                     for name, s in ex.slaves.items()}
     finally:
@@ -69,7 +80,8 @@ def chain(element, order=()):
     ("jacobi", ("src", "i1", "i2"), 1),         # every instance sees the outputs at t
     ("gauss-seidel", ("i2", "i1", "src"), 1),   # i2 before i1: it sees i1 at t
 ])
-def test_a_chain_of_integrators_has_its_exact_sampled_solution(element, coupling, order, lag):
+def test_a_chain_of_integrators_has_its_exact_sampled_solution(element, coupling, order, lag,
+                                                                loop):
     spec, fmus = chain(element, order)
     n = 250
     ex, out = run(spec, fmus, n, coupling=coupling, order=order)
@@ -98,7 +110,7 @@ def test_the_order_comes_from_the_system_or_the_connections(element):
 
 # ---------------------------------------------------------------- a feedback loop
 @pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])
-def test_a_feedback_loop_has_its_exact_sampled_solution(element, coupling):
+def test_a_feedback_loop_has_its_exact_sampled_solution(element, coupling, loop):
     """Plant x' = u, controller y = -k x (direct feedthrough), x0 = 1."""
     k = 8.0
     spec, fmus = system({"ctrl": (element(c=0.0, d=-k), {}),
@@ -146,20 +158,23 @@ def test_parameters_of_the_system_and_of_the_run(element):
 
 
 # ---------------------------------------------------------------- failures
-def test_a_failing_fmu_stops_the_run_naming_instance_time_and_its_log(element):
+def test_a_failing_fmu_stops_the_run_naming_instance_time_and_its_log(element, loop):
     spec, fmus = chain(element)
     spec.components["i2"] = ComponentSpec("i2", element(b=1.0, fail_time=0.5), {})
     fmus = check_system(spec)
     ex = Execution(spec, fmus, step_size=H)
+    rows = []
+    ex.add_sampler(Sampler(lambda k, r, _t: rows.extend(r.tolist()), start=[("time",)],
+                           end=[("out", "i1", "y")]))
     ex.setup()
     ex.initialize()
     with pytest.raises(CosimError) as info:
-        for _ in range(100):
-            ex.do_step()
+        ex.advance(100)                     # the failure is in the middle of the call
     err = info.value
     assert err.instance == "i2" and err.time == pytest.approx(0.5)
     assert "fmi2DoStep returned fmi2Error" in str(err) and "failing on purpose" in str(err)
     assert ex.n == 50                       # the steps before it are kept
+    assert len(rows) == 50 and rows[-1] == [ex.t0 + 49 * H, pytest.approx(0.5)]
     assert ex.slaves["i2"].fmu.worst_status == 3
     ex.terminate()                          # FMI: after fmi2Error only freeing it
 
@@ -196,7 +211,7 @@ def test_observers_see_every_step_and_manipulators_act_before_it(element):
 
 
 # ---------------------------------------------------------------- multi-rate
-def test_fast_instances_exchange_at_their_own_step(element):
+def test_fast_instances_exchange_at_their_own_step(element, loop):
     """i1 and i2 step at H/4 and exchange every H/4 (Gauss-Seidel): the chain's solution at the
     fast step, while the source (at H) is sampled as before."""
     spec, fmus = chain(element)
@@ -214,7 +229,7 @@ def test_fast_instances_exchange_at_their_own_step(element):
 
 
 @pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])
-def test_a_slow_controller_samples_a_fast_plant_once_per_step(element, coupling):
+def test_a_slow_controller_samples_a_fast_plant_once_per_step(element, coupling, loop):
     """The controller (y = -k x, at H) and the plant x' = a x + u (at H/8): the controller
     samples x once per H and its command is held. Gauss-Seidel: the single-rate sampled-data
     solution, whatever the plant's step. Jacobi: the plant's first tick uses the previous
@@ -263,3 +278,64 @@ def test_steps_that_do_not_divide_the_communication_step_are_named(element):
         Execution(spec, fmus, step_size=H, steps={"nope": H})
     ex = Execution(spec, fmus, step_size=H, steps={"i1": H / 2, "i2": H / 3})
     assert ex.ticks == 6 and ex.step_of("src") == H and ex.step_of("i2") == H / 3
+
+
+# ---------------------------------------------------------------- samplers, both loops
+def sampled(spec, fmus, n, chunks, native, **kw):
+    """Every row the samplers of a run see, over ``chunks`` calls of ``advance``."""
+    ex = Execution(spec, fmus, step_size=H, outputs={"i2": ["y"]}, **kw)
+    ex.native = native
+    got = {"steps": [], "ticks": [], "k": []}
+
+    def sink(k, rows, ticks):
+        got["k"].append(k)
+        got["steps"].extend(rows.tolist())
+        got["ticks"].extend(ticks.tolist())
+
+    ex.add_sampler(Sampler(sink, start=[("time",), ("out", "i1", "y")],
+                           end=[("out", "i2", "y"), ("in", "i2", "u")],
+                           tick=[("tick_time",), ("out", "i1", "y"), ("in", "i1", "u")]))
+    ex.setup()
+    ex.initialize()
+    for c in chunks:
+        if c == "override":
+            ex.override_input("i1", "u", 2.5)   # between calls: the compiled plan follows
+            continue
+        assert ex.advance(c) == c
+    ex.terminate()
+    assert ex.n == n
+    return got, ex
+
+
+@pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("steps", [{}, {"i1": H / 4, "i2": H / 2}])
+def test_both_loops_give_the_same_rows(element, coupling, steps):
+    """The compiled loop against the Python one, row for row, to the last bit; chunks of any
+    length, an override between them, multi-rate ticks."""
+    assert native_loop.library() is not None, native_loop.status()
+    spec, fmus = chain(element)
+    chunks = [1, 37, "override", 100, 2]
+    a, ex_a = sampled(spec, fmus, 140, chunks, native=True, coupling=coupling, steps=steps)
+    b, ex_b = sampled(spec, fmus, 140, chunks, native=False, coupling=coupling, steps=steps)
+    assert a["steps"] == b["steps"] and a["ticks"] == b["ticks"]
+    assert a["k"] == [0, 1, 38, 138]        # the compiled loop: one delivery per call
+    assert b["k"] == list(range(140))       # the Python loop: one per step
+    ticks = ex_a.ticks
+    assert len(a["steps"]) == 140 and len(a["ticks"]) == 140 and len(a["ticks"][0]) == ticks
+    assert [r[0] for r in a["steps"]] == [ex_a.t0 + k * H for k in range(140)]
+    assert [t[0] for r in a["ticks"] for t in r] == [
+        ex_a.t0 + j * (H / ticks) for j in range(140 * ticks)]
+    # the override: i1's input is 2.5 from step 38 on
+    assert {t[2] for r in a["ticks"][38:] for t in r} == {2.5}
+    assert ex_a.fmu_call_time() > 0.0
+
+
+def test_a_bad_cell_is_named(element):
+    spec, fmus = chain(element)
+    ex = Execution(spec, fmus, step_size=H)
+    ex.add_sampler(Sampler(lambda *a: None, start=[("out", "i1", "nope")]))
+    ex.setup()
+    ex.initialize()
+    with pytest.raises(ValueError, match="no cell \\('out', 'i1', 'nope'\\) to sample"):
+        ex.advance(3)
+    ex.terminate()

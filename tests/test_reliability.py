@@ -1,10 +1,12 @@
 """Campaigns under crashes, hangs, interrupts and hostile files: nothing computed is lost.
 
 The faults are real: a C FMU with the Payload interface that segfaults or never returns for
-the pallet load from t = 0.3 s on (``tests/c_fmu/chain_payload.c`` with a fault file), SIGINT
-and SIGTERM sent to a real ``python -m cosim campaign`` process, archives with lying headers.
-After each: exactly the runs that failed are marked so, their rows are on disk, no process
-started by the campaign is left and its temporary folder holds nothing.
+the pallet load from t = 0.345 s on (``tests/c_fmu/chain_payload.c`` with a fault file; inside
+one of the master's 100-step chunks, so the rows made before the crash come from the rows
+file the parent recovers), SIGINT and SIGTERM sent to a real ``python -m cosim campaign``
+process, archives with lying headers. After each: exactly the runs that failed are marked so,
+their rows are on disk, no process started by the campaign is left and its temporary folder
+holds nothing.
 """
 
 import json
@@ -32,7 +34,7 @@ THREE = ["abrupt", "acceleration", "progressive"]
 @pytest.fixture(scope="module")
 def faulty(tmp_path_factory):
     out = tmp_path_factory.mktemp("faulty")
-    return {action: build_c_fmu.build(out, f"pallet {action} 0.3", f"Pallet{action.title()}")
+    return {action: build_c_fmu.build(out, f"pallet {action} 0.345", f"Pallet{action.title()}")
             for action in ("crash", "hang", "error")}
 
 
@@ -71,9 +73,9 @@ def test_a_crashing_fmu_fails_only_its_own_run(built, faulty, tmp_path, tmpdir_e
     assert by["acceleration"]["status"] == by["progressive"]["status"] == "complete"
     crashed = by["abrupt"]
     assert crashed["status"] == "crashed" and crashed["instance"] == "load"
-    assert "SIGSEGV" in crashed["error"] and "t = 0.299 s" in crashed["error"]
+    assert "SIGSEGV" in crashed["error"] and "t = 0.344 s" in crashed["error"]
     part = RunResult.read_csv(out / "abrupt_p.partial.csv")
-    assert part.n == crashed["rows"] == 300 and part.t[-1] == pytest.approx(0.299)
+    assert part.n == crashed["rows"] == 345 and part.t[-1] == pytest.approx(0.344)
     # the CSV holds 10 digits of 0.5 m strokes: their difference has about 6 left
     assert crashed["rms_error_m"] == pytest.approx(part.metrics().rms, rel=1e-5)
     assert not (out / "abrupt_p.png").exists() and not (out / "abrupt_p.csv").exists()
@@ -94,15 +96,15 @@ def test_a_hanging_fmu_is_stopped_at_its_time_limit(built, faulty, tmp_path, tmp
     assert by["acceleration"]["status"] == "complete"
     assert by["abrupt"]["status"] == "timeout" and by["abrupt"]["instance"] == "load"
     assert "SIGKILL" in by["abrupt"]["error"]                # stuck inside the FMU
-    assert RunResult.read_csv(out / "abrupt_p.partial.csv").n == 300
+    assert RunResult.read_csv(out / "abrupt_p.partial.csv").n == 345
     assert list(tmpdir_env.iterdir()) == []
 
 
 def test_an_fmu_error_is_a_failed_run_with_the_fmus_message(built, faulty, tmp_path):
     rows, _ = campaign(built, tmp_path / "out", faulty["error"], scenarios=["abrupt"])
     r = rows[0]
-    assert r["status"] == "failed" and "load failed at t = 0.3 s" in r["error"]
-    assert "failing on purpose" in r["error"] and r["rows"] == 300
+    assert r["status"] == "failed" and "load failed at t = 0.345 s" in r["error"]
+    assert "failing on purpose" in r["error"] and r["rows"] == 345
 
 
 def test_a_single_run_that_crashes_keeps_its_rows(built, faulty, tmp_path, tmpdir_env):
@@ -113,7 +115,7 @@ def test_a_single_run_that_crashes_keeps_its_rows(built, faulty, tmp_path, tmpdi
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 1, p.stderr
     assert "CRASHED abrupt/p" in p.stderr and "SIGSEGV" in p.stderr
-    assert RunResult.read_csv(out / "abrupt_p.partial.csv").n == 300
+    assert RunResult.read_csv(out / "abrupt_p.partial.csv").n == 345
     assert summary(out)["abrupt"]["status"] == "crashed"
     assert list(tmpdir_env.iterdir()) == []
 

@@ -4,7 +4,7 @@ The clusters are real: a ``LocalCluster`` of 2 worker processes, and a ``dask sc
 a ``dask worker`` of 2 processes started here on free localhost ports (always torn down). The
 rows a cluster returns must equal, bit for bit, the rows of the same runs done serially
 through the campaign's runner (:class:`cosim.runs.runner.Runner`, one worker). The crash is real:
-the C load FMU of ``tests/c_fmu`` that segfaults for the pallet load from t = 0.3 s.
+the C load FMU of ``tests/c_fmu`` that segfaults for the pallet load from t = 0.345 s.
 """
 
 import json
@@ -249,7 +249,7 @@ def test_an_external_scheduler_and_workers_give_the_serial_rows(study, serial,
 # ---------------------------------------------------------------- crashes
 @pytest.fixture(scope="module")
 def crash_fmu(tmp_path_factory):
-    return build_c_fmu.build(tmp_path_factory.mktemp("faulty"), "pallet crash 0.3",
+    return build_c_fmu.build(tmp_path_factory.mktemp("faulty"), "pallet crash 0.345",
                              "PalletCrash")
 
 
@@ -265,8 +265,8 @@ def test_a_run_whose_fmu_segfaults_is_reported_crashed_once(built, crash_fmu, tm
     assert len(rows) == 2
     for r in rows:
         assert r["status"] == "crashed" and r["instance"] == "load"
-        assert "SIGSEGV" in r["error"] and "t = 0.299 s" in r["error"]
-        assert r["rows"] == 300 and r["rms_error_m"] > 0    # the rows before the crash count
+        assert "SIGSEGV" in r["error"] and "t = 0.344 s" in r["error"]
+        assert r["rows"] == 345 and r["rms_error_m"] > 0    # the rows before the crash count
     assert [r["status"] for r in read_parquet(tmp_path / "results.parquet")] == ["crashed"] * 2
 
 

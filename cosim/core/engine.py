@@ -16,10 +16,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from components.experiments import get_scenario
 from components.parameters.names import CYLINDERS
 
-from .master import CosimError, Execution
+from .master import CosimError, Execution, Sampler
 from .results import RunResult
 from .ssp import SystemDescriptionError, check_system, read_system, replace_fmu
 from .system import RECORDED, check_overrides, run_parameters
@@ -35,74 +37,87 @@ def ensure_built(ssp: str | Path | None = None, build_dir: str | Path | None = N
     return build_all(build_dir, quiet=True).ssp
 
 
+#: what a run records (:class:`Recorder`): the cells read at the start of each step, the
+#: state at ``t_k``, and at its end, the command computed from that state
+RECORD_START = ([("time",)] + [("out", "traj", v) for v in ("x_ref", "v_ref", "a_ref")]
+                + [("out", "arm", f"x_{c}") for c in CYLINDERS]
+                + [("out", "arm", f"v_{c}") for c in CYLINDERS]
+                + [("out", "dipper", v) for v in ("p_a", "p_b")] + [("out", "hpu", "p_s")]
+                + [("out", "dipper", v) for v in ("x_v", "f")]
+                + [("out", c, "q_s") for c in CYLINDERS]
+                + [("out", "hpu", "swash"), ("out", "arm", "tool_x"), ("out", "arm", "tool_y"),
+                   ("out", "load", "f_x"), ("out", "load", "f_y")])
+RECORD_END = [("out", "ctrl", f"u_{c}") for c in CYLINDERS]
+
+
+def rows_from_samples(raw: np.ndarray) -> np.ndarray:
+    """The CSV rows (:func:`cosim.core.results.column_names`) of the sampled
+    :data:`RECORD_START` + :data:`RECORD_END` values, one row per step."""
+    raw = np.asarray(raw, dtype=float).reshape(-1, len(RECORD_START) + len(RECORD_END))
+    head, tail, q = raw[:, 0:12], raw[:, 12:17], raw[:, 17:21]
+    rest, u = raw[:, 21:26], raw[:, 26:30]
+    flows = 0.0 + q[:, 0] + q[:, 1] + q[:, 2] + q[:, 3]
+    error = head[:, 5] - head[:, 1]          # x_dipper - x_ref
+    return np.column_stack([head, u, error, tail, flows, rest])
+
+
+def recover_rows(probe_path: Path, csv_path: Path) -> int:
+    """After the death of a worker: append to ``csv_path`` the rows its master had made but
+    not yet handed to the recorder (kept in the probe's rows file, see
+    :attr:`cosim.core.results.Probe.rows_path`); returns how many. The rows are written as
+    :class:`~cosim.core.results.StreamingResult` writes them."""
+    from .results import Probe, column_names
+
+    probe = Probe(probe_path, create=False)
+    raw_path = probe.rows_path
+    width = int(probe["pending_width"])
+    if not raw_path.exists() or width != len(RECORD_START) + len(RECORD_END):
+        return 0
+    first, made, written = int(probe["pending_from"]), int(probe["pending"]), int(probe["rows"])
+    skip = written - first               # those of them already in the file
+    if made <= skip or skip < 0:
+        return 0
+    raw = np.fromfile(raw_path, dtype=np.float64)
+    raw = raw[:raw.size // width * width].reshape(-1, width)[skip:made]
+    fmt = ",".join(["%.10g"] * len(column_names())) + "\n"
+    with open(csv_path, "a") as f:
+        f.write("".join(fmt % tuple(r) for r in rows_from_samples(raw).tolist()))
+    return len(raw)
+
+
 class Recorder:
-    """Observer/manipulator pair recording one row per controller sample.
+    """The sampler of a run's rows, one per controller sample (:class:`Sampler`).
 
     Row ``k`` holds the state at ``t_k`` (read before the step) and the command the controller
-    computed from it (read after the step). The row is assembled straight from the master's
-    output buffers in the CSV column order (:func:`cosim.core.results.column_names`).
+    computed from it (read after the step), in the CSV column order
+    (:func:`cosim.core.results.column_names`, :func:`rows_from_samples`).
     """
 
     def __init__(self, result):
         self.r = result
         self.k = 0
-        self._state: list | None = None
-        self._pending: list[float] = []
+        self.sampler = Sampler(self._sink, start=RECORD_START, end=RECORD_END)
 
-    def _bind(self, ex: Execution) -> None:
-        def src(instance, variable):
-            s = ex.slaves[instance]
-            return (s.outputs.values, s.out_index[variable])
-
-        before = [src("traj", "x_ref"), src("traj", "v_ref"), src("traj", "a_ref")]
-        before += [src("arm", f"x_{c}") for c in CYLINDERS]
-        before += [src("arm", f"v_{c}") for c in CYLINDERS]
-        self._head = before
-        self._tail = [src("dipper", "p_a"), src("dipper", "p_b"), src("hpu", "p_s"),
-                      src("dipper", "x_v"), src("dipper", "f")]
-        self._flows = [src(c, "q_s") for c in CYLINDERS]
-        self._rest = [src("hpu", "swash"), src("arm", "tool_x"), src("arm", "tool_y"),
-                      src("load", "f_x"), src("load", "f_y")]
-        self._u = [src("ctrl", f"u_{c}") for c in CYLINDERS]
-        self._state = before
-
-    def _row_state(self, t: float) -> list[float]:
-        row = [t] + [a[i] for a, i in self._head]
-        tail = [a[i] for a, i in self._tail]
-        flows = sum(a[i] for a, i in self._flows)
-        rest = [a[i] for a, i in self._rest]
-        return [row, tail, flows, rest]
-
-    def before(self, ex: Execution, t: float) -> None:  # manipulator: state at t_k
-        if self._state is None:
-            self._bind(ex)
-        self._pending = self._row_state(t)
-
-    def after(self, ex: Execution) -> None:  # observer: the command computed at t_k
-        self._put(self._pending)
-        self.k += 1
+    def _sink(self, k: int, rows: np.ndarray, _ticks) -> None:
+        self.r.put_rows(k, rows_from_samples(rows))
+        self.k = k + len(rows)
 
     def final(self, ex: Execution) -> None:
-        if self._state is None:
-            self._bind(ex)
-        self._put(self._row_state(ex.time))
+        """The row of the final time: the state there and the command last computed."""
+        def value(cell):
+            return ex.time if cell[0] == "time" else ex.output(cell[1], cell[2])
 
-    def _put(self, parts) -> None:
-        head, tail, flows, rest = parts
-        u = [a[i] for a, i in self._u]
-        # t, x_ref, v_ref, a_ref, x*4, v*4 | u*4 | error | p_a, p_b, p_s, x_v, f | q | swash,
-        # tool_x, tool_y, f_tool_x, f_tool_y
-        self.r.put_row(self.k, head + u + [head[5] - head[1]] + tail + [flows] + rest)
+        raw = [value(c) for c in RECORD_START + RECORD_END]
+        self.r.put_rows(self.k, rows_from_samples(raw))
 
 
 class CouplingEnergy:
-    """Tick observer: the energy each power bond's coupling creates
-    (:class:`cosim.core.system.Bond`),
+    """The energy each power bond's coupling creates (:class:`cosim.core.system.Bond`),
     ``W_b - W_a`` summed over every tick at which both sides of the bond stepped, in J.
 
-    It reads the values each side was given and produced from the master's transfer buffers, so
-    it measures what the coupling scheme (Gauss-Seidel or Jacobi, any step) delivered. A bond
-    whose variables an instance does not have (a replaced FMU) is left out.
+    A sampler (:class:`Sampler`) of the values each side was given and produced after every
+    tick, so it measures what the coupling scheme (Gauss-Seidel or Jacobi, any step)
+    delivered. A bond whose variables an instance does not have (a replaced FMU) is left out.
     """
 
     def __init__(self, bonds=None):
@@ -110,50 +125,55 @@ class CouplingEnergy:
 
         self.bonds = dict(BONDS if bonds is None else bonds)
         self.energy: dict[str, float] = {}
-        self._plan = None
+        self.sampler: Sampler | None = None
 
-    def _bind(self, ex: Execution) -> None:
-        def out(name):
+    def attach(self, ex: Execution) -> None:
+        """Register the sampler with ``ex`` (after its setup: the bonds' ends must exist)."""
+        def end(name, kind):
             inst, var = name.split(".", 1)
             s = ex.slaves.get(inst)
-            return None if s is None or var not in s.out_index else (s, s.out_index[var])
+            index = None if s is None else (s.out_index if kind == "out" else s.in_index)
+            return None if index is None or var not in index else (kind, inst, var)
 
-        def inp(name):
-            inst, var = name.split(".", 1)
-            s = ex.slaves.get(inst)
-            return None if s is None or var not in s.in_index else (s, s.in_index[var])
-
-        plan = []
+        cells, plan = [], []
         for key, b in self.bonds.items():
-            ends = (out(b.effort_out), inp(b.flow_in), inp(b.effort_in), out(b.flow_out))
+            ends = (end(b.effort_out, "out"), end(b.flow_in, "in"), end(b.effort_in, "in"),
+                    end(b.flow_out, "out"))
             if None in ends:
                 continue
-            sides = (ends[0][0], ends[3][0])
-            plan.append((key, b, ends, sides, [ends[0][0].outputs.values[ends[0][1]],
-                                               ends[3][0].outputs.values[ends[3][1]]]))
-            self.energy[key] = 0.0
-        self._plan = plan
-        self._last_tick: dict[str, int] = {}
-
-    def __call__(self, ex: Execution, t: float, dt: float) -> None:
-        if self._plan is None:
-            self._bind(ex)
-        tick = int(round((t - ex.t0) / dt)) if dt > 0 else 0
-        for key, b, ends, (sa, sb), last in self._plan:
-            ha, hb = sa.step, sb.step
+            ha, hb = ex.step_of(ends[0][1]), ex.step_of(ends[3][1])
             if ha != hb:
                 continue            # the sides step at different rates: no common step
-            if tick % int(round(ha / dt)) != 0:
-                continue            # neither side stepped at this tick
-            (ea, ia), (fa, ja), (eb, ib), (fb, jb) = ends
-            e_a = ea.outputs.values[ia]
-            f_b = fb.outputs.values[jb]
-            effort = e_a if b.effort_mean else 0.5 * (last[0] + e_a)
-            flow_b = (f_b - last[1]) if b.position else f_b * ha
-            w_a = effort * fa.inputs.values[ja] * ha
-            w_b = eb.inputs.values[ib] * flow_b
-            self.energy[key] += w_b - w_a
-            last[0], last[1] = e_a, f_b
+            every = int(round(ha / (ex.h / ex.ticks)))
+            # the values before the first step: the start of the first effort mean and of the
+            # first displacement
+            last = [ex.output(ends[0][1], ends[0][2]), ex.output(ends[3][1], ends[3][2])]
+            plan.append((key, b, len(cells), ha, every, last))
+            cells += list(ends)
+            self.energy[key] = 0.0
+        self._plan = plan
+        self.sampler = ex.add_sampler(Sampler(self._sink, tick=cells))
+
+    def _sink(self, k: int, _rows, ticks: np.ndarray) -> None:
+        for key, b, c, ha, every, last in self._plan:
+            # the ticks at which this bond's sides stepped, in order
+            v = ticks[:, ::every, c:c + 4].reshape(-1, 4)
+            if not len(v):
+                continue
+            e_a, f_a, e_b, f_b = v[:, 0], v[:, 1], v[:, 2], v[:, 3]
+            e_prev = np.concatenate([[last[0]], e_a[:-1]])
+            f_prev = np.concatenate([[last[1]], f_b[:-1]])
+            effort = e_a if b.effort_mean else 0.5 * (e_prev + e_a)
+            flow_b = (f_b - f_prev) if b.position else f_b * ha
+            terms = e_b * flow_b - effort * f_a * ha
+            # summed in order, as one running total
+            self.energy[key] = float(np.cumsum(np.concatenate([[self.energy[key]], terms]))[-1])
+            last[0], last[1] = float(e_a[-1]), float(f_b[-1])
+
+
+#: steps per call of the master's loop: how often a run asks ``should_stop`` and hands its
+#: rows to the recorder (100 steps are 0.1 s simulated, about 10-20 ms of wall time)
+CHUNK = 100
 
 
 def run_cosim(scenario: str, controller: str, duration: float | None = None,
@@ -214,14 +234,12 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
                        parameters=run_parameters(scenario, controller, overrides),
                        outputs=RECORDED, workdir=fmu_dir, unpacked=unpacked, steps=steps)
         energy = CouplingEnergy()
-        ex.tick_observers.append(energy)
         ex.probe = probe
         Path(workdir).mkdir(parents=True, exist_ok=True)
         (Path(workdir) / "order.json").write_text(json.dumps(ex.order))  # names the probe's index
         rec = Recorder(result)
-        ex.manipulators.append(rec.before)
+        ex.add_sampler(rec.sampler)
         ex.manipulators.extend(events)
-        ex.observers.append(rec.after)
         error = None
         try:
             if should_stop is not None and should_stop():
@@ -230,11 +248,13 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
             if should_stop is not None and should_stop():
                 raise _Stopped
             ex.initialize()
-            for _ in range(n):
+            energy.attach(ex)
+            done = 0
+            while done < n:
                 if should_stop is not None and should_stop():
                     error = f"cosim {scenario}/{controller}: interrupted at t = {ex.time:.6g} s"
                     break
-                ex.do_step()
+                done += ex.advance(min(CHUNK, n - done))
             else:
                 rec.final(ex)
         except _Stopped:

@@ -173,6 +173,13 @@ class FmuInstance:
         if status:
             self._status("fmi2DoStep", status)
 
+    def functions(self) -> tuple[int, int, int, int]:
+        """``(component, fmi2SetReal, fmi2GetReal, fmi2DoStep)`` as addresses, for a loop
+        that calls them from C (:mod:`cosim.core.native_loop`)."""
+        return (self._component.value,
+                *(ctypes.cast(f, c_void_p).value
+                  for f in (self._set_real, self._get_real, self._do_step)))
+
     def set_reals(self, vrs: Sequence[int], values: Sequence[float]) -> None:
         """An unbuffered ``fmi2SetReal`` (parameters, manipulators)."""
         t = Transfer(vrs)

@@ -39,8 +39,19 @@ instance leaves Initialization Mode and all connections are transferred once mor
 Coupling order: given to :class:`Execution`, else the system's coupling annotation, else
 derived from the connections (sources first, a loop broken where fewest inputs are missing).
 
+Sampling: a :class:`Sampler` names cells (read outputs, connected inputs, the time) the
+master copies into rows every step - before the step's ticks and after them - and after every
+tick, and hands the rows to its consumer; recording and the coupling's energy balance are
+samplers, so they need no Python per step.
+
+Many steps at once: :meth:`Execution.advance` runs steps through the compiled loop
+(:mod:`cosim.core.native_loop`, the same algorithm in C) when no Python observer, tick observer
+or manipulator is registered, else through :meth:`Execution.do_step`; both give the same
+numbers.
+
 Failures: a call that returns a status above fmi2Warning, or raises, stops the run with
-:class:`CosimError` naming the instance, the simulation time and the FMU's own log messages.
+:class:`CosimError` naming the instance, the simulation time and the FMU's own log messages;
+the rows of the steps completed before it are delivered to the samplers first.
 """
 
 from __future__ import annotations
@@ -53,6 +64,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
+from . import native_loop
 from .fmu_adapter import FmuCallError, FmuInstance, Transfer
 from .ssp import FmuSpec, SystemDescriptionError, SystemSpec, check_value, safe_extract
 
@@ -86,6 +100,26 @@ class Slave:
     step: float = 0.0       # the instance's own step (s)
 
 
+@dataclass
+class Sampler:
+    """Cells the master copies every step, and the consumer of the rows (see the module
+    docstring).
+
+    A cell is ``("out", instance, variable)`` (an output the master reads: connected, or asked
+    for with ``outputs``), ``("in", instance, variable)`` (a connected input, as it was last
+    set), ``("time",)`` (the step's start time) or ``("tick_time",)`` (the tick's). ``start``
+    cells are read at the start of a step, ``end`` cells after its last tick, ``tick`` cells
+    after every tick. ``sink(k, rows, tick_rows)`` receives the rows of the steps ``k, k+1, ...``
+    of a chunk: ``rows`` an array of shape ``(steps, len(start) + len(end))``, ``tick_rows`` of
+    shape ``(steps, ticks, len(tick))``.
+    """
+
+    sink: Callable[[int, np.ndarray, np.ndarray], None]
+    start: Sequence[tuple] = ()
+    end: Sequence[tuple] = ()
+    tick: Sequence[tuple] = ()
+
+
 def step_ratios(steps: dict[str, float], h: float, instances) -> dict[str, int]:
     """``{instance: m}``: each instance's step is ``h / m`` (``steps``, else ``h``); a step that
     is not a whole fraction of ``h``, or an unknown instance, is a ``ValueError`` naming it."""
@@ -102,6 +136,11 @@ def step_ratios(steps: dict[str, float], h: float, instances) -> dict[str, int]:
                              f"divided by a whole number, got {step!r} s")
         ratios[name] = int(round(m))
     return ratios
+
+
+def overrides_of(slaves) -> dict:
+    """``{instance: {input index: value}}`` of the manipulators' overrides."""
+    return {s.name: dict(s.overrides) for s in slaves if s.overrides}
 
 
 def coupling_order(system: SystemSpec, fmus: dict[str, FmuSpec]) -> list[str]:
@@ -180,6 +219,13 @@ class Execution:
         #: and its length (see the module docstring)
         self.tick_observers: list[Callable[[Execution, float, float], None]] = []
         self.manipulators: list[Callable[[Execution, float], None]] = []
+        #: cells copied every step for their consumers (:class:`Sampler`)
+        self.samplers: list[Sampler] = []
+        #: whether :meth:`advance` may use the compiled loop (when it is available)
+        self.native = True
+        self._loop = None           # the compiled loop's plan, made on first use
+        self._cells = None          # the samplers' cells, resolved
+        self._mapped_rows = None    # the rows buffer mapped to the probe's file
         self.init_passes = 0
         #: FMU file -> folder it was extracted to; a caller may pass FMUs it has extracted
         #: already (and keeps them), the execution adds the others
@@ -307,11 +353,18 @@ class Execution:
     def do_step(self) -> None:
         """One communication step from ``time`` to ``time + h`` (see the module docstring)."""
         t, h = self.time, self.h
+        cells = self._cells if self._cells is not None else self._resolve_cells()
+        if cells:
+            clock = [t, t]
+            start = [read(clock) for read in cells[0]]
+            tick_rows = []
         for m in self.manipulators:
             m(self, t)
         ticks = self.ticks
         if ticks == 1:
             self._tick(self._steps, t, h)
+            if cells:
+                tick_rows.append([read(clock) for read in cells[2]])
             for o in self.tick_observers:
                 o(self, t, h)
         else:
@@ -319,11 +372,188 @@ class Execution:
             for j in range(ticks):
                 tj = self.t0 + (self.n * ticks + j) * dt
                 self._tick(self._at_tick[j], tj, None)
+                if cells:
+                    clock[1] = tj
+                    tick_rows.append([read(clock) for read in cells[2]])
                 for o in self.tick_observers:
                     o(self, tj, dt)
+        if cells:
+            rows = np.array([start + [read(clock) for read in cells[1]]], dtype=float)
+            self._deliver(self.n, rows, np.array([tick_rows], dtype=float).reshape(
+                1, ticks, len(cells[2])))
         self.n += 1
         for o in self.observers:
             o(self)
+
+    # ------------------------------------------------------------------ many steps
+    def add_sampler(self, sampler: Sampler) -> Sampler:
+        """Register ``sampler`` (:class:`Sampler`): its rows come from the next step on."""
+        self.samplers.append(sampler)
+        self._cells = self._loop = None
+        return sampler
+
+    def advance(self, n_steps: int) -> int:
+        """Run ``n_steps`` communication steps (see the module docstring: the compiled loop
+        when it can be used, else :meth:`do_step`); returns the number of steps made. A failure
+        raises :class:`CosimError` after the samplers received the rows of the steps made."""
+        n_steps = int(n_steps)
+        if n_steps <= 0:
+            return 0
+        if (self.native and not (self.manipulators or self.observers or self.tick_observers)
+                and native_loop.library() is not None):
+            return self._advance_native(n_steps)
+        for _ in range(n_steps):
+            self.do_step()
+        return n_steps
+
+    def _resolve_cells(self) -> tuple[list, list, list]:
+        """The samplers' cells as readers ``f(clock)`` (``clock = [step time, tick time]``)."""
+        def reader(cell):
+            kind = cell[0]
+            if kind == "time":
+                return lambda clock: clock[0]
+            if kind == "tick_time":
+                return lambda clock: clock[1]
+            buf, i = self._buffer_cell(cell)
+            return lambda clock: buf[i]
+
+        self._cells = tuple([reader(c) for sm in self.samplers for c in getattr(sm, part)]
+                            for part in ("start", "end", "tick"))
+        if not any(self._cells):
+            self._cells = ()
+        return self._cells
+
+    def _buffer_cell(self, cell) -> tuple:
+        """``(ctypes array, index)`` of an ``("out"|"in", instance, variable)`` cell."""
+        try:
+            kind, instance, variable = cell
+            s = self.slaves[instance]
+            if kind == "out":
+                return s.outputs.values, s.out_index[variable]
+            if kind == "in":
+                return s.inputs.values, s.in_index[variable]
+        except (KeyError, ValueError, TypeError):
+            pass
+        raise ValueError(f"no cell {cell!r} to sample: expected ('out', instance, output read "
+                         "by the master), ('in', instance, connected input), ('time',) or "
+                         "('tick_time',)")
+
+    def _deliver(self, k: int, rows: np.ndarray, tick_rows: np.ndarray) -> None:
+        """Hand each sampler its columns of the rows of steps ``k, k+1, ...``."""
+        a = b = c = 0
+        n_start = sum(len(sm.start) for sm in self.samplers)
+        for sm in self.samplers:
+            ns, ne, nt = len(sm.start), len(sm.end), len(sm.tick)
+            cols = list(range(a, a + ns)) + list(range(n_start + b, n_start + b + ne))
+            sm.sink(k, rows[:, cols], tick_rows[:, :, c:c + nt])
+            a, b, c = a + ns, b + ne, c + nt
+
+    def _native_plan(self):
+        """The compiled loop's plan over the current transfer tables and overrides."""
+        L = native_loop
+        inst = (L.Instance * len(self._steps))()
+        keep = [inst]
+        for k, s in enumerate(self._steps):
+            fn = s.fmu.functions()
+            override = (L.c_double * max(1, s.inputs.n))()
+            sources = []
+            for i, (src, j) in enumerate(s.sources):
+                if i in s.overrides:
+                    override[i] = s.overrides[i]
+                    sources.append((override, i))
+                else:
+                    sources.append((src.outputs.values, j))
+            src_ptrs = L.pointers(sources)
+            keep += [override, src_ptrs]
+            x = inst[k]
+            x.component, x.set_real, x.get_real, x.do_step = fn
+            x.in_vrs, x.n_in = L.ctypes.addressof(s.inputs.vrs), s.inputs.n
+            x.in_values, x.in_sources = L.ctypes.addressof(s.inputs.values), \
+                L.ctypes.addressof(src_ptrs)
+            x.out_vrs, x.n_out = L.ctypes.addressof(s.outputs.vrs), s.outputs.n
+            x.out_values = L.ctypes.addressof(s.outputs.values)
+            x.step, x.every, x.index = s.step, self.ticks // self.steps[s.name], s.index
+        plan = L.Plan()
+        plan.inst, plan.n_inst = inst, len(self._steps)
+        plan.ticks, plan.jacobi, plan.timing = self.ticks, self.coupling == "jacobi", 1
+        plan.t0, plan.h = self.t0, self.h
+        base = L.ctypes.addressof(plan)
+        clock = (base + L.Plan.time_cell.offset, base + L.Plan.tick_time_cell.offset)
+
+        def address(cell):
+            if cell[0] == "time":
+                return clock[0]
+            if cell[0] == "tick_time":
+                return clock[1]
+            return self._buffer_cell(cell)
+
+        widths = []
+        for part in ("start", "end", "tick"):
+            cells = [address(c) for sm in self.samplers for c in getattr(sm, part)]
+            ptrs = L.pointers(cells)
+            keep.append(ptrs)
+            setattr(plan, part, L.ctypes.addressof(ptrs))
+            widths.append(len(cells))
+        plan.n_start, plan.n_end, plan.n_tick = widths
+        self._loop = (plan, keep, widths, dict(overrides_of(self._steps)))
+        return self._loop
+
+    def _rows_buffer(self, n_steps: int, width: int) -> np.ndarray:
+        """The compiled loop's rows buffer: in memory, or with a probe a mapping of its
+        :attr:`~cosim.core.results.Probe.rows_path` (the rows outlive a crash of the
+        process)."""
+        if self.probe is None or not width:
+            return np.empty((n_steps, width))
+        mapped = self._mapped_rows
+        if mapped is None or mapped.shape[0] < n_steps or mapped.shape[1] != width:
+            mapped = self._mapped_rows = np.memmap(self.probe.rows_path, dtype=np.float64,
+                                                   mode="w+", shape=(n_steps, width))
+        return mapped[:n_steps]
+
+    def _advance_native(self, n_steps: int) -> int:
+        L = native_loop
+        if self._loop is None or self._loop[3] != overrides_of(self._steps):
+            self._native_plan()
+        plan, _keep, (n_start, n_end, n_tick), _ = self._loop
+        width = n_start + n_end
+        rows = self._rows_buffer(n_steps, width)
+        tick_rows = np.empty((n_steps, self.ticks, n_tick))
+        plan.rows = rows.ctypes.data if rows.size else None
+        plan.tick_rows = tick_rows.ctypes.data if tick_rows.size else None
+        plan.probe = plan.probe_pending = None
+        if self.probe is not None:
+            from .results import PROBE_FIELDS
+
+            mem = self.probe.mem
+            cell = mem.itemsize
+            mem[PROBE_FIELDS.index("pending_from")] = self.n
+            mem[PROBE_FIELDS.index("pending_width")] = width
+            plan.probe = mem.ctypes.data
+            plan.probe_pending = mem.ctypes.data + cell * PROBE_FIELDS.index("pending")
+        for x in plan.inst[:plan.n_inst]:
+            x.call_time, x.worst = 0.0, 0
+        outcome = L.Outcome()
+        crash = None
+        try:
+            done = L.library().backhoe_master_run(L.ctypes.byref(plan), self.n, n_steps,
+                                                  L.ctypes.byref(outcome))
+        except OSError as exc:  # an access violation inside an FMU (Windows) surfaces here
+            done, crash = 0, exc
+        for s, x in zip(self._steps, plan.inst[:plan.n_inst], strict=True):
+            s.call_time += x.call_time
+            s.fmu.worst_status = max(s.fmu.worst_status, x.worst)
+        if self.samplers and done:
+            self._deliver(self.n, np.array(rows[:done]), tick_rows[:done])
+        self.n += done
+        if crash is not None or done < n_steps:
+            s = self._steps[plan.current]
+            if crash is not None:
+                raise CosimError(f"{s.name} crashed at t = {self.time:.6g} s: {crash}; FMU "
+                                 f"log: {s.fmu.log_tail()}", s.name, self.time)
+            exc = FmuCallError(L.FUNCTIONS[outcome.function], outcome.status)
+            raise CosimError(f"{s.name} failed at t = {self.time:.6g} s: {exc}; FMU log: "
+                             f"{s.fmu.log_tail()}", s.name, self.time)
+        return done
 
     def _tick(self, slaves: list[Slave], t: float, h: float | None) -> None:
         """Step ``slaves`` from ``t``, each by its own step (``h`` when they all share it)."""

@@ -91,6 +91,18 @@ class RunResult:
         d["tool"][k], d["f_tool"][k] = row[24:26], row[26:28]
         self.n = max(self.n, k + 1)
 
+    def put_rows(self, k: int, rows) -> None:
+        """Store samples ``k, k+1, ...`` given as CSV rows (an array, one row per sample)."""
+        rows = np.asarray(rows, dtype=float).reshape(-1, len(column_names()))
+        d, j = self.data, k + len(rows)
+        for i, name in enumerate(SCALARS[:4]):
+            d[name][k:j] = rows[:, i]
+        d["x"][k:j], d["v"][k:j], d["u"][k:j] = rows[:, 4:8], rows[:, 8:12], rows[:, 12:16]
+        for i, name in enumerate(SCALARS[4:]):
+            d[name][k:j] = rows[:, 17 + i]
+        d["tool"][k:j], d["f_tool"][k:j] = rows[:, 24:26], rows[:, 26:28]
+        self.n = max(self.n, j)
+
     def truncate(self, n: int) -> None:
         """Keep the first ``n`` samples (after a failure)."""
         self.n = min(self.n, n)
@@ -181,7 +193,8 @@ class RunResult:
 
 
 #: fields of a :class:`Probe` (float64 each)
-PROBE_FIELDS = ("instance", "rows", "last_t", "sum_e2", "max_e", "max_p", "energy")
+PROBE_FIELDS = ("instance", "rows", "last_t", "sum_e2", "max_e", "max_p", "energy",
+                "pending_from", "pending", "pending_width")
 
 
 class Probe:
@@ -202,6 +215,14 @@ class Probe:
             self.mem[0] = -1.0
         else:
             self.mem = np.memmap(self.path, dtype=np.float64, mode="r", shape=(n,))
+
+    @property
+    def rows_path(self) -> Path:
+        """The file the master's compiled loop maps its rows buffer to while a probe is set:
+        the rows of the steps made since the last chunk was delivered (``pending`` of them,
+        ``pending_width`` values each, the first being step ``pending_from``), which a
+        worker's parent recovers after a crash (:func:`cosim.core.engine.recover_rows`)."""
+        return self.path.with_name(self.path.name + ".rows")
 
     def __getitem__(self, name: str) -> float:
         return float(self.mem[PROBE_FIELDS.index(name)])
@@ -272,9 +293,44 @@ class StreamingResult:
                 ext[1] = value
         self.n = max(self.n, k + 1)
         if self.probe is not None:
-            self.probe.mem[1:] = (self.n, row[0], *acc)
+            self.probe.mem[1:7] = (self.n, row[0], *acc)
         if k % self.stride == 0:
             self._plot.append(list(row))
+
+    def put_rows(self, k: int, rows) -> None:
+        """Record samples ``k, k+1, ...`` given as CSV rows (an array, one row per sample), in
+        one write; the metrics are accumulated as :meth:`put_row` does, in the same order."""
+        rows = np.asarray(rows, dtype=float).reshape(-1, len(column_names()))
+        if not len(rows):
+            return
+        listed = rows.tolist()
+        fmt = self._fmt
+        os.write(self._fd, "".join([fmt % tuple(r) for r in listed]).encode())
+        acc = self._acc
+        e = rows[:, self._ie]
+        # running sums in order (cumsum adds left to right), so that a run recorded in chunks
+        # gives the numbers of one recorded row by row
+        acc[0] = float(np.cumsum(np.concatenate([[acc[0]], e * e]))[-1])
+        # fmax/fmin pass over a NaN as put_row's comparisons do
+        acc[1] = max(acc[1], float(np.fmax.reduce(np.abs(e))))
+        acc[2] = max(acc[2], float(np.fmax.reduce(
+            rows[:, [self._ipa, self._ipb, self._ips]], axis=None)))
+        t, power = rows[:, 0], rows[:, self._ips] * rows[:, self._iq]
+        if self._last is not None:
+            dt = np.diff(np.concatenate([[self._last[0]], t]))
+            p_prev = np.concatenate([[self._last[1]], power[:-1]])
+        else:
+            dt, p_prev = np.diff(t), power[:-1]
+        acc[3] = float(np.cumsum(np.concatenate([[acc[3]], dt * p_prev]))[-1])
+        self._last = (listed[-1][0], float(power[-1]))
+        for (i, ext) in zip(self._ix_ext, self._ext, strict=True):
+            ext[0] = min(ext[0], float(np.fmin.reduce(rows[:, i])))
+            ext[1] = max(ext[1], float(np.fmax.reduce(rows[:, i])))
+        self.n = max(self.n, k + len(rows))
+        if self.probe is not None:
+            self.probe.mem[1:7] = (self.n, listed[-1][0], *acc)
+        first = -k % self.stride           # the rows k + first, k + first + stride, ... kept
+        self._plot.extend(listed[first::self.stride])
 
     def truncate(self, n: int) -> None:
         """Nothing to drop: every row put is on disk."""
@@ -311,6 +367,20 @@ class StreamingResult:
             row["extremes"] = {name: list(ext) for name, ext in zip(EXTREMES, self._ext,
                                                                      strict=True)}
         return row
+
+
+def replay_metrics(csv_path: Path) -> dict[str, float]:
+    """The probe's running figures (:data:`PROBE_FIELDS`: rows, last_t, sum_e2, max_e, max_p,
+    energy) of a CSV written by :class:`StreamingResult`, accumulated as it accumulates them."""
+    rows = np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2)
+    acc = StreamingResult(Path(os.devnull), "", "", "", max(1, len(rows)))
+    try:
+        acc.put_rows(0, rows)
+    finally:
+        acc.finish(wall_time=0.0)
+    keys = ("sum_e2", "max_e", "max_p", "energy")
+    return {"rows": float(len(rows)), "last_t": float(rows[-1, 0]) if len(rows) else 0.0,
+            **dict(zip(keys, acc._acc, strict=True))}
 
 
 def summary_row(scenario, controller, engine, n, sum_e2, max_e, sim_time, wall_time, error,

@@ -413,7 +413,8 @@ class Runner:
 
     def _died(self, r: _Running) -> dict:
         """The row of a worker that ended without a result: crashed or killed."""
-        from cosim.core.results import Probe, summary_row
+        from cosim.core.engine import recover_rows
+        from cosim.core.results import Probe, replay_metrics, summary_row
 
         job = r.job
         code = r.proc.returncode
@@ -421,6 +422,9 @@ class Runner:
         probe = {}
         if (r.dir / "probe").exists():
             probe = Probe(r.dir / "probe", create=False).values()
+            part = Path(job.out) / f"{job.stem}.csv.part"
+            if part.exists() and recover_rows(r.dir / "probe", part):
+                probe.update(replay_metrics(part))   # the rows the master made before it died
         instance = None
         names_file = r.dir / "work" / "order.json"
         if probe.get("instance", -1) >= 0 and names_file.exists():
@@ -433,13 +437,13 @@ class Runner:
         error = f"worker process ended by {how}{where} at t = {t:.6g} s"
         if status == "timeout":
             error = f"no result within {job.timeout:g} s wall; {error}"
+        part = Path(job.out) / f"{job.stem}.csv.part"
         n = int(probe.get("rows", 0))
         row = summary_row(job.scenario, job.controller, job.engine, n, probe.get("sum_e2", 0.0),
                           probe.get("max_e", 0.0), t, time.monotonic() - r.started, error,
                           probe.get("max_p", 0.0), probe.get("energy", 0.0))
         row["status"] = status
         row["instance"] = instance
-        part = Path(job.out) / f"{job.stem}.csv.part"
         if part.exists():
             partial = Path(job.out) / f"{job.stem}.partial.csv"
             part.replace(partial)
