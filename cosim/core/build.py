@@ -40,7 +40,7 @@ from fmus.packaging import (
 )
 
 from . import system as backhoe
-from .ssp import DEFAULT_SSD, write_ssd, write_ssp
+from .ssp import DEFAULT_SSD, model_descriptions, write_ssd, write_ssp
 
 SSP_NAME = f"{backhoe.SYSTEM_NAME}.ssp"
 MANIFEST = ".build-manifest.json"
@@ -111,10 +111,13 @@ def system_files(fmu_paths: dict[str, Path], parameters: dict | None = None
     order = [backhoe.DEFAULT_RUN] + [r for r in backhoe.runs() if r != backhoe.DEFAULT_RUN]
     sets = backhoe.parameter_sets(order, parameters)
 
+    descriptions = model_descriptions(fmu_paths)       # read once for the eleven files
+
     def ssd(run: tuple[str, str], names) -> bytes:
         return write_ssd(backhoe.SYSTEM_NAME, backhoe.instances(), backhoe.connections(),
                          fmu_paths, {n: sets[n] for n in names}, order=backhoe.COUPLING_ORDER,
-                         stop_time=get_scenario(run[0]).duration, step_size=backhoe.STEP_SIZE)
+                         stop_time=get_scenario(run[0]).duration, step_size=backhoe.STEP_SIZE,
+                         descriptions=descriptions)
 
     files = {DEFAULT_SSD: ssd(backhoe.DEFAULT_RUN, list(sets))}
     for run in backhoe.runs():

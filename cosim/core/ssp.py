@@ -600,12 +600,22 @@ def _parameter(params: Element, pname: str, value) -> None:
         SubElement(p, _q("ssv", "Real"), {"value": repr(float(value))})
 
 
+def model_descriptions(fmu_paths: dict[str, Path]) -> dict:
+    """``{FMU type: fmpy ModelDescription}`` of ``fmu_paths``, each read from its FMU."""
+    from fmpy import read_model_description
+
+    return {t: read_model_description(str(p)) for t, p in fmu_paths.items()}
+
+
 def write_ssd(name: str, instances: list[InstanceSpec], connections: list[ConnectionSpec],
               fmu_paths: dict[str, Path], parameter_sets: dict[str, dict[str, dict]] | None = None,
               order: tuple[str, ...] = (), stop_time: float | None = None,
-              step_size: float | None = None, steps: dict[str, float] | None = None) -> bytes:
+              step_size: float | None = None, steps: dict[str, float] | None = None,
+              descriptions: dict | None = None) -> bytes:
     """``SystemStructure.ssd`` text: instances (FMU ``resources/<type>.fmu``), their connectors,
     the connections, the units, the annotations of this module and the parameter sets.
+    ``descriptions`` (``{FMU type: fmpy ModelDescription}``) are those of ``fmu_paths`` when
+    the caller has read them already (:func:`model_descriptions`).
 
     ``parameter_sets`` is ``{set name: {instance: {parameter: value}}}``: every instance gets one
     ``ParameterBinding`` per set that has values for it, in the order of the mapping, each
@@ -614,11 +624,10 @@ def write_ssd(name: str, instances: list[InstanceSpec], connections: list[Connec
     a whole run with it, and a host that applies each component's first binding (libcosim)
     runs the first set.
     """
-    from fmpy import read_model_description
-
     for k, v in NS.items():
         register_namespace(k, v)
-    descriptions = {t: read_model_description(str(p)) for t, p in fmu_paths.items()}
+    if descriptions is None:
+        descriptions = model_descriptions(fmu_paths)
     root = Element(_q("ssd", "SystemStructureDescription"), {"version": "1.0", "name": name})
     system = SubElement(root, _q("ssd", "System"), {"name": name})
     elements = SubElement(system, _q("ssd", "Elements"))
