@@ -13,6 +13,9 @@ alternating, ``repeats`` times each:
 - **stock**: nine FMUs built by pythonfmu's own builder and binary with the model's variables
   and an empty ``do_step`` (:func:`cosim.core.build.build_stock_floor`): the floor of the same
   system on pythonfmu's FMI layer (``stock_floor_rtf``);
+- **loop** and **stock_loop**: the co-simulation and the stock floor through the master's
+  Python loop (``BACKHOE_NATIVE_MASTER=0``: one ctypes call per FMI function, as before the
+  compiled loop of :mod:`cosim.core.native_loop`);
 - **baseline** (``--baseline DIR``): the system file of another build, e.g. of an older
   version of this project, for before/after figures measured in one run;
 
@@ -44,19 +47,18 @@ import numpy as np
 
 
 @contextmanager
-def _kernels(mode: str | None):
-    """``BACKHOE_NATIVE`` set to ``mode`` (``None``: as it was) for the duration."""
-    old = os.environ.get("BACKHOE_NATIVE")
-    if mode is not None:
-        os.environ["BACKHOE_NATIVE"] = mode
+def _environment(values: dict[str, str]):
+    """The environment variables ``values`` set for the duration."""
+    old = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
     try:
         yield
     finally:
-        if mode is not None:
-            if old is None:
-                os.environ.pop("BACKHOE_NATIVE", None)
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
             else:
-                os.environ["BACKHOE_NATIVE"] = old
+                os.environ[k] = v
 
 
 def _resolve_ssp(path: Path) -> Path:
@@ -77,6 +79,7 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
     """Measure (see the module docstring); the figures, also written to ``bench.json``."""
     from components import native
     from components.experiments import get_scenario
+    from cosim.core import native_loop
     from cosim.core.build import build_all, build_floor, build_stock_floor
     from cosim.core.engine import run_cosim
     from cosim.core.system import variant_name
@@ -86,14 +89,16 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
     model = build_all(build_dir, quiet=True)
     floor = build_floor(model.ssp.parent)
     stock = build_stock_floor(model)
-    systems = {"cosim": (model.ssp, None), "python": (model.ssp, "0"), "floor": (floor.ssp, None),
-               "stock": (stock.ssp, None)}
+    python_kernels, python_loop = {"BACKHOE_NATIVE": "0"}, {"BACKHOE_NATIVE_MASTER": "0"}
+    systems = {"cosim": (model.ssp, {}), "python": (model.ssp, python_kernels),
+               "loop": (model.ssp, python_loop), "floor": (floor.ssp, {}),
+               "stock": (stock.ssp, {}), "stock_loop": (stock.ssp, python_loop)}
     if baseline is not None:
-        systems["baseline"] = (_resolve_ssp(baseline), None)
+        systems["baseline"] = (_resolve_ssp(baseline), {})
     runs: dict[str, list] = {k: [] for k in systems}
     for _ in range(repeats):
-        for name, (ssp, mode) in systems.items():
-            with _kernels(mode):
+        for name, (ssp, env) in systems.items():
+            with _environment(env):
                 r = run_cosim(scenario, controller, duration=duration, ssp=ssp)
             if r.error:
                 raise RuntimeError(f"bench {name} run failed: {r.error}")
@@ -106,12 +111,15 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
         "scenario": scenario, "controller": controller, "sim_time_s": duration,
         "repeats": repeats, "kernels": native.status(),
         "cosim_rtf": rtf["cosim"], "python_rtf": rtf["python"], "floor_rtf": rtf["floor"],
-        "stock_floor_rtf": rtf["stock"],
+        "stock_floor_rtf": rtf["stock"], "python_loop_rtf": rtf["loop"],
+        "stock_floor_python_loop_rtf": rtf["stock_loop"], "master_loop": native_loop.status(),
         **({"baseline_rtf": rtf["baseline"], "baseline_ssp": str(systems["baseline"][0])}
            if baseline is not None else {}),
         "rtf_all": {k: [r.wall_time / duration for r in v] for k, v in runs.items()},
         "fmu_call_share": best["cosim"].info["fmu_call_time_s"] / best["cosim"].wall_time,
         "compiled_equals_python": all(np.array_equal(a[k], b[k], equal_nan=True) for k in a),
+        "loops_equal": all(np.array_equal(a[k], best["loop"].data[k], equal_nan=True)
+                           for k in a),
         "us_per_step": {
             inst: {k: best[k].info["fmu_call_time_by_instance_s"].get(inst, math.nan) * 1e6
                    / steps for k in systems}
@@ -184,6 +192,9 @@ def format_bench(doc: dict) -> str:
         f"stock pythonfmu floor RTF       {doc['stock_floor_rtf']:.3f}  (nine pythonfmu FMUs, "
         f"the same variables, an empty do_step)",
         f"cosim / stock floor             {doc['ratio_to_stock_floor']:.2f}",
+        f"the master's Python loop        {doc['python_loop_rtf']:.3f}  (the co-simulation; "
+        f"results {'identical' if doc['loops_equal'] else 'DIFFERENT'}), stock floor "
+        f"{doc['stock_floor_python_loop_rtf']:.3f}; {doc['master_loop']}",
     ]
     if "baseline_rtf" in doc:
         lines.append(f"baseline real-time factor       {doc['baseline_rtf']:.3f}  "
@@ -204,10 +215,10 @@ def format_bench(doc: dict) -> str:
                      f"{doc['position_rms_difference_m'] * 1e3:.4f} mm; RMS tracking error "
                      f"{doc['rms_error_cosim_m']:.4g} m (cosim) vs "
                      f"{doc['rms_error_reference_m']:.4g} m (reference)")
-    names = [k for k in ("baseline", "python", "cosim", "floor", "stock")
+    names = [k for k in ("baseline", "python", "loop", "cosim", "floor", "stock", "stock_loop")
              if k in next(iter(doc["us_per_step"].values()))]
-    head = {"baseline": "baseline", "python": "python", "cosim": "compiled", "floor": "floor",
-            "stock": "stock"}
+    head = {"baseline": "baseline", "python": "python", "loop": "py loop", "cosim": "compiled",
+            "floor": "floor", "stock": "stock", "stock_loop": "stock py"}
     lines.append("\nus per 1 ms step in each instance's FMU calls")
     lines.append(f"{'instance':<10}" + "".join(f"{head[k]:>10}" for k in names)
                  + f"{'model':>8}")
