@@ -318,8 +318,17 @@ def test_both_loops_give_the_same_rows(element, coupling, steps):
     a, ex_a = sampled(spec, fmus, 140, chunks, native=True, coupling=coupling, steps=steps)
     b, ex_b = sampled(spec, fmus, 140, chunks, native=False, coupling=coupling, steps=steps)
     assert a["steps"] == b["steps"] and a["ticks"] == b["ticks"]
-    assert a["k"] == [0, 1, 38, 138]        # the compiled loop: one delivery per call
-    assert b["k"] == list(range(140))       # the Python loop: one per step
+    assert a["k"] == b["k"] == [0, 1, 38, 138]      # one delivery per call of advance
+    blocks = []                             # ... of at most BLOCK steps
+    ex = Execution(spec, fmus, step_size=H, coupling=coupling, steps=steps)
+    ex.BLOCK = 7
+    ex.add_sampler(Sampler(lambda k, rows, ticks: blocks.append((k, len(rows))),
+                           start=[("time",)]))
+    ex.setup()
+    ex.initialize()
+    assert ex.advance(20) == 20
+    ex.terminate()
+    assert blocks == [(0, 7), (7, 7), (14, 6)]
     ticks = ex_a.ticks
     assert len(a["steps"]) == 140 and len(a["ticks"]) == 140 and len(a["ticks"][0]) == ticks
     assert [r[0] for r in a["steps"]] == [ex_a.t0 + k * H for k in range(140)]

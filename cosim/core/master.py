@@ -179,6 +179,8 @@ class Execution:
     """
 
     COUPLINGS = ("gauss-seidel", "jacobi")
+    #: the most steps whose rows :meth:`advance` holds before handing them to the samplers
+    BLOCK = 1000
 
     def __init__(self, system: SystemSpec, fmus: dict[str, FmuSpec], step_size: float = 1e-3,
                  coupling: str = "gauss-seidel", order: Sequence[str] | None = None,
@@ -226,6 +228,7 @@ class Execution:
         self._loop = None           # the compiled loop's plan, made on first use
         self._cells = None          # the samplers' cells, resolved
         self._mapped_rows = None    # the rows buffer mapped to the probe's file
+        self._held: list | None = None   # the Python loop's rows until advance delivers them
         self.init_passes = 0
         #: FMU file -> folder it was extracted to; a caller may pass FMUs it has extracted
         #: already (and keeps them), the execution adds the others
@@ -378,9 +381,11 @@ class Execution:
                 for o in self.tick_observers:
                     o(self, tj, dt)
         if cells:
-            rows = np.array([start + [read(clock) for read in cells[1]]], dtype=float)
-            self._deliver(self.n, rows, np.array([tick_rows], dtype=float).reshape(
-                1, ticks, len(cells[2])))
+            row = start + [read(clock) for read in cells[1]]
+            if self._held is not None:          # inside advance: delivered at its end
+                self._held.append((row, tick_rows))
+            else:
+                self._deliver_rows(self.n, [(row, tick_rows)])
         self.n += 1
         for o in self.observers:
             o(self)
@@ -395,16 +400,35 @@ class Execution:
     def advance(self, n_steps: int) -> int:
         """Run ``n_steps`` communication steps (see the module docstring: the compiled loop
         when it can be used, else :meth:`do_step`); returns the number of steps made. A failure
-        raises :class:`CosimError` after the samplers received the rows of the steps made."""
+        raises :class:`CosimError` after the samplers received the rows of the steps made.
+        The samplers receive the rows of at most :attr:`BLOCK` steps at a time (memory stays
+        bounded however many steps are asked for)."""
         n_steps = int(n_steps)
-        if n_steps <= 0:
-            return 0
-        if (self.native and not (self.manipulators or self.observers or self.tick_observers)
-                and native_loop.library() is not None):
-            return self._advance_native(n_steps)
-        for _ in range(n_steps):
-            self.do_step()
-        return n_steps
+        done = 0
+        while done < n_steps:
+            block = min(self.BLOCK, n_steps - done)
+            if (self.native and not (self.manipulators or self.observers or self.tick_observers)
+                    and native_loop.library() is not None):
+                done += self._advance_native(block)
+                continue
+            k, self._held = self.n, []
+            try:
+                for _ in range(block):
+                    self.do_step()
+            finally:
+                held, self._held = self._held, None
+                if held:
+                    self._deliver_rows(k, held)
+            done += block
+        return done
+
+    def _deliver_rows(self, k: int, held: list) -> None:
+        """:meth:`_deliver` of the Python loop's rows ``[(step row, tick rows), ...]``."""
+        n_tick = len(self._cells[2])
+        rows = np.array([r for r, _ in held], dtype=float).reshape(len(held), -1)
+        ticks = np.array([t for _, t in held], dtype=float).reshape(len(held), self.ticks,
+                                                                     n_tick)
+        self._deliver(k, rows, ticks)
 
     def _resolve_cells(self) -> tuple[list, list, list]:
         """The samplers' cells as readers ``f(clock)`` (``clock = [step time, tick time]``)."""
