@@ -190,7 +190,8 @@ class BackhoeSlave(Fmi2Slave):
         self._inputs: list[str] = []
         self._outputs: list[str] = []
         self._ranges: dict[str, tuple[float, float, float]] = {}
-        self._checked: tuple[tuple[str, float, float, float], ...] = ()
+        #: the inputs' checks, made on the first check (an FMU without inputs has none)
+        self._checked: tuple[tuple[str, float, float, float], ...] | None = None
         self._clamped: dict[str, list[float]] = {}   # name -> [count, largest excess]
         self._output_vrs: frozenset[int] = frozenset()
         self._get_cache: tuple = (None, None)
@@ -450,7 +451,7 @@ class BackhoeSlave(Fmi2Slave):
         binary's array).
         """
         checked = self._checked
-        if not checked:
+        if checked is None:
             checked = self._checked = tuple(
                 (n, max(lo, -_MAX), min(hi, _MAX), tol)
                 for n in self._inputs for lo, hi, tol in [self._ranges[n]])
