@@ -412,13 +412,17 @@ def test_a_build_without_python_headers_makes_python_fmus_and_rebuilds_them_late
         tmp_path, monkeypatch, capsys):
     from cosim.core.build import build_all
 
+    monkeypatch.setenv("BACKHOE_COSIM_KERNELS", str(tmp_path / "kernels"))  # nothing cached
+    include = native._python_include
     monkeypatch.setattr(native, "_python_include", lambda: tmp_path / "no-headers")
     build_all(tmp_path / "b", quiet=True)
     assert "no Python headers" in capsys.readouterr().err
     with zipfile.ZipFile(tmp_path / "b" / "DipperDrive.fmu") as z:
         assert not any(n.endswith(native.SUFFIX) for n in z.namelist())
-    monkeypatch.undo()
+    monkeypatch.setattr(native, "_python_include", include)
     build_all(tmp_path / "b", quiet=True)   # now with headers: rebuilt with the kernels
+    assert sorted(p.name for p in (tmp_path / "kernels" / native.digest()).iterdir()) == sorted(
+        f"{k}{native.SUFFIX}" for k in native.KERNELS)   # compiled once, into the cache
     with zipfile.ZipFile(tmp_path / "b" / "DipperDrive.fmu") as z:
         bundled = [n for n in z.namelist() if n.endswith(native.SUFFIX)]
         assert sorted(Path(n).name for n in bundled) == sorted(

@@ -224,16 +224,23 @@ def test_cli_set_and_params(built, tmp_path):
     assert r.returncode == 2 and "not a setting of the reference engine" in r.stderr
 
 
-def test_build_writes_parameters_into_the_system_file(tmp_path):
-    from cosim.core.build import BuildError, build_all
+def test_build_writes_parameters_into_the_system_file(built, tmp_path):
+    import shutil
+
+    from cosim.core.build import MANIFEST, BuildError, build_all
     from cosim.core.ssp import read_system
 
     with pytest.raises(BuildError, match="needs its own --out"):
         build_all(None, parameters={"dipper": {"k_a_scale": 0.77}})
     with pytest.raises(BuildError, match="dipper.k_a_scale = -1"):
         build_all(tmp_path / "b0", parameters={"dipper": {"k_a_scale": -1}})
+    # the parameters go into the system files only: the session's FMUs, up to date, are kept
+    (tmp_path / "b").mkdir()
+    for f in [*built.ssp.parent.glob("*.fmu"), built.ssp.parent / MANIFEST]:
+        shutil.copy2(f, tmp_path / "b" / f.name)
     b = build_all(tmp_path / "b", quiet=True,
                   parameters={"drives": {"k_a_scale": 0.77}, "ctrl": {"smc_n_filter": 5}})
+    assert all(b[t].read_bytes() == built[t].read_bytes() for t in ("Controller", "DipperDrive"))
     for variant in (None, "acceleration_3smc"):
         system = read_system(b.ssp, tmp_path / f"x{variant}", variant=variant)
         assert system.components["bucket"].parameters["k_a_scale"] == 0.77

@@ -14,14 +14,15 @@ import sys
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 from fmpy import read_model_description
 from fmpy.model_description import read_build_description
 from fmu_util import Fmu
 
 from cosim.core.build import system_files
+from cosim.core.engine import run_cosim
 from cosim.core.ssp import write_ssp
-from cosim.runs.campaign import run_campaign
 from fmus import FMU_TYPES
 from fmus.packaging import CROSS_PLATFORMS, PLATFORM, SUFFIXES
 
@@ -129,14 +130,17 @@ RUNS = [("progressive", "vff-pi-hp"), ("abrupt", "p"), ("acceleration", "3smc")]
 @pytest.mark.parametrize("scenario, controller", RUNS)
 def test_the_system_of_fmus_compiled_from_sources_gives_identical_results(
         built, from_sources, tmp_path, scenario, controller):
+    """Both systems in this process, one after the other (the FMUs of both loaded at once):
+    every recorded value the same to the last bit."""
     _, ssp = from_sources
     results = {}
     for name, system in (("built", built.ssp), ("sources", ssp)):
-        rows = run_campaign("cosim", [scenario], [controller], out=tmp_path / name,
-                            duration=5.0, progress=False, options={"ssp": str(system)})
-        assert rows[0]["status"] == "complete", rows[0]
-        results[name] = (tmp_path / name / f"{scenario}_{controller}.csv").read_bytes()
-    assert results["sources"] == results["built"]
+        r = run_cosim(scenario, controller, duration=5.0, ssp=system,
+                      cache=tmp_path / "cache")
+        assert r.error is None and r.n == 5001, r.error
+        results[name] = r.data
+    assert all(np.array_equal(results["sources"][k], results["built"][k])
+               for k in results["built"])
 
 
 def test_an_fmu_compiled_from_its_sources_runs_in_a_plain_c_host(from_sources, c_host, tmp_path):
