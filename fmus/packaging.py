@@ -509,6 +509,22 @@ def inputs_digest(fmu_type: str, wrapper: Path, runtime: PythonRuntime,
     return h.hexdigest()
 
 
+def _compile_bytecode(package_dir: Path) -> None:
+    """The bundle's bytecode for this Python (``__pycache__/*.cpython-3XX.pyc``), checked by
+    the hash of its source rather than its time stamp (an unpacked FMU's files carry the time
+    of unpacking): an instance imports its bundle without compiling it, even where Python
+    writes no bytecode (``PYTHONDONTWRITEBYTECODE``) or the FMU's folder is read-only. Another
+    Python ignores them and compiles the sources as before."""
+    import compileall
+    import py_compile
+
+    for stale in package_dir.rglob("__pycache__"):
+        shutil.rmtree(stale)
+    if not compileall.compile_dir(str(package_dir), quiet=1, force=True,
+                                  invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH):
+        raise PackagingError(f"compiling the bundle's bytecode in {package_dir} failed")
+
+
 def package_fmu(fmu_type: str, wrapper: Path, cls: str, dest: Path,
                 binary: Path | dict[str, Path], runtime: PythonRuntime | None = None,
                 digest: str | None = None, extra: tuple[Path, ...] = (),
@@ -561,6 +577,7 @@ def package_fmu(fmu_type: str, wrapper: Path, cls: str, dest: Path,
         if doc["model"] != fmu_type:
             raise PackagingError(f"{fmu_type}: the slave's model name is {doc['model']!r}")
         md = _finish_model_description(doc["xml"], guid, runtime)
+        _compile_bytecode(pkg)
         dest = Path(dest)
         dest.parent.mkdir(parents=True, exist_ok=True)
         tmp_fmu = dest.with_name(dest.name + ".part")
@@ -574,7 +591,7 @@ def package_fmu(fmu_type: str, wrapper: Path, cls: str, dest: Path,
             z.writestr("documentation/index.html",
                        _documentation(fmu_type, md, runtime, list(binaries)))
             for f in sorted(res.rglob("*")):
-                if f.is_file() and "__pycache__" not in f.parts:
+                if f.is_file() and ("__pycache__" not in f.parts or f.suffix == ".pyc"):
                     z.write(f, str(Path("resources") / f.relative_to(res)))
         tmp_fmu.replace(dest)
     return dest
