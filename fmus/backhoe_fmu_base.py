@@ -202,6 +202,7 @@ class BackhoeSlave(Fmi2Slave):
         self._init_stale = True   # a value was set since the component was last built
         self._initialized = False
         self._fmi_values = None   # the binary's array of the Real values, once it asks for it
+        self._step_in, self._step_on_grid = None, None   # the last step size and its grid value
         self.time = 0.0
 
     # ------------------------------------------------------------------ declaration
@@ -405,10 +406,15 @@ class BackhoeSlave(Fmi2Slave):
         buffered = self._fmi_values is not None
         inputs = self._fmi_pull() if buffered else None
         try:
-            t, h = on_grid(float(current_time)), float(step_size)
-            if not 0.0 < h <= _MAX:
-                raise InputRangeError(f"step size must be > 0 s, got {step_size!r}")
-            h = on_grid(h) or h  # a step below 1 ns stays as it is
+            t = on_grid(float(current_time))
+            if step_size == self._step_in:     # the usual case: the step of the last call
+                h = self._step_on_grid
+            else:
+                h = float(step_size)
+                if not 0.0 < h <= _MAX:
+                    raise InputRangeError(f"step size must be > 0 s, got {step_size!r}")
+                h = on_grid(h) or h  # a step below 1 ns stays as it is
+                self._step_in, self._step_on_grid = step_size, h
             self.check_inputs(t, inputs)
             rollback = self.rollback_on_bad_output
             if rollback:

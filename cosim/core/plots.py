@@ -24,10 +24,12 @@ _LEGEND = {"loc": "center left", "bbox_to_anchor": (1.01, 0.5), "fontsize": 8,
            "frameon": False}
 
 
-def save_figure(fig, path) -> Path:
-    """Lay out ``fig``, write it as PNG to ``path`` (creating folders), close it."""
+def save_figure(fig, path, tight: bool = True) -> Path:
+    """Lay out ``fig`` (``tight``: matplotlib's tight layout, else as it is), write it as PNG
+    to ``path`` (creating folders), close it."""
     try:
-        fig.tight_layout()
+        if tight:
+            fig.tight_layout()
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=110)
@@ -84,4 +86,10 @@ def plot_run(result: RunResult, path: Path, title: str | None = None) -> Path:
     for ax in axes:
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
-    return save_figure(fig, path)
+    # margins in inches for the stacked panels (tick labels of up to 7 characters on the left,
+    # the legends on the right, the title above): what the tight layout finds, without the
+    # extra draw of every panel it costs (a third of the figure's time)
+    width, height = fig.get_size_inches()
+    fig.subplots_adjust(left=1.0 / width, right=1.0 - 1.45 / width, top=1.0 - 0.8 / height,
+                        bottom=0.5 / height, hspace=1.0 / height)
+    return save_figure(fig, path, tight=False)
