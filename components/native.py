@@ -74,16 +74,22 @@ class NativeUnavailable(RuntimeError):
     """Compiled kernels were required but cannot be used (the message says why)."""
 
 
-def _mode() -> str:
-    value = os.environ.get(ENV, "").strip().lower()
+def switch(env: str, error: type[Exception], off: str, on: str) -> str:
+    """``"auto"``, ``"off"`` or ``"on"``: the setting of a compiled form's switch ``env``
+    (unset or auto; 0; 1); anything else raises ``error`` saying what 0 (``off``) and 1
+    (``on``) select."""
+    value = os.environ.get(env, "").strip().lower()
     if value in ("", "auto"):
         return "auto"
     if value in ("0", "no", "off", "false", "python"):
         return "off"
     if value in ("1", "yes", "on", "true", "c", "compiled"):
         return "on"
-    raise NativeUnavailable(f"{ENV}={os.environ[ENV]!r}: expected 0 (Python kernels), "
-                            "1 (compiled kernels, required) or auto")
+    raise error(f"{env}={os.environ[env]!r}: expected 0 ({off}), 1 ({on}) or auto")
+
+
+def _mode() -> str:
+    return switch(ENV, NativeUnavailable, "Python kernels", "compiled kernels, required")
 
 
 def cache_dir() -> Path:
@@ -91,7 +97,8 @@ def cache_dir() -> Path:
     return cache_folder("BACKHOE_COSIM_KERNELS", "kernels")
 
 
-def _compiler() -> list[str] | None:
+def c_compiler() -> list[str] | None:
+    """The command of the system C compiler (``$CC``, ``cc`` or ``gcc``), or None."""
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     return cc.split() if cc else None
 
@@ -128,7 +135,7 @@ def _check_toolchain() -> list[str]:
                            "(its stable ABI)")
     if _cython_version() is None:
         raise RuntimeError("Cython is not installed (pip install cython)")
-    cc = _compiler()
+    cc = c_compiler()
     if cc is None:
         raise RuntimeError("no C compiler (set CC or install cc)")
     include = _python_include()

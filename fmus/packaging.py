@@ -36,7 +36,6 @@ from __future__ import annotations
 import ast
 import hashlib
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -217,12 +216,14 @@ def _module_name(rel: str) -> str:
 
 # ---------------------------------------------------------------------- binary
 def _compiler() -> list[str]:
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not cc:
+    from components.native import c_compiler
+
+    cc = c_compiler()
+    if cc is None:
         raise PackagingError(
             "no C compiler found: the FMU binary is compiled from fmus/native/pyfmi2.c; "
             "install gcc or clang, or set CC")
-    return cc.split()
+    return cc
 
 
 def _fmi_headers() -> Path:

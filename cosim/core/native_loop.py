@@ -21,14 +21,14 @@ import ctypes
 import hashlib
 import os
 import platform
-import shutil
 import subprocess
 import sys
 import tempfile
-from ctypes import POINTER, Structure, c_double, c_int, c_long, c_size_t, c_uint, c_void_p
+from ctypes import POINTER, Structure, c_double, c_int, c_long, c_size_t, c_void_p
 from pathlib import Path
 
 from components.cache import cache_folder
+from components.native import c_compiler, switch
 
 SOURCE = Path(__file__).resolve().parent / "native" / "master_loop.c"
 ENV = "BACKHOE_NATIVE_MASTER"
@@ -69,20 +69,7 @@ FUNCTIONS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
 
 
 def _mode() -> str:
-    value = os.environ.get(ENV, "").strip().lower()
-    if value in ("", "auto"):
-        return "auto"
-    if value in ("0", "no", "off", "false", "python"):
-        return "off"
-    if value in ("1", "yes", "on", "true", "c", "compiled"):
-        return "on"
-    raise NativeLoopUnavailable(f"{ENV}={os.environ[ENV]!r}: expected 0 (the Python loop), "
-                                "1 (the compiled loop, required) or auto")
-
-
-def _compiler() -> list[str] | None:
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    return cc.split() if cc else None
+    return switch(ENV, NativeLoopUnavailable, "the Python loop", "the compiled loop, required")
 
 
 def digest() -> str:
@@ -95,7 +82,7 @@ def digest() -> str:
 def compile_loop(dest: Path) -> Path:
     """Compile ``master_loop.c`` into ``dest`` (replaced atomically); RuntimeError says why
     not."""
-    cc = _compiler()
+    cc = c_compiler()
     if cc is None:
         raise RuntimeError("no C compiler (set CC or install cc)")
     dest = Path(dest)
@@ -167,5 +154,5 @@ def pointers(cells) -> ctypes.Array:
     return arr
 
 
-__all__ = ["FUNCTIONS", "Instance", "NativeLoopUnavailable", "Outcome", "Plan", "c_uint",
-           "library", "pointers", "status"]
+__all__ = ["FUNCTIONS", "Instance", "NativeLoopUnavailable", "Outcome", "Plan", "library",
+           "pointers", "status"]
