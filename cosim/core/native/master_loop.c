@@ -140,46 +140,35 @@ static int get(instance_t *s, int k, outcome_t *o)
     return note(s, s->get_real(s->component, s->out_vrs, s->n_out, s->out_values), FN_GET, k, o);
 }
 
-/* One tick: the instances with j % every == 0, each by its own step (h when single-rate). */
+/* Phases first..last (FN_SET, FN_STEP, FN_GET) of instance k, timed; 1 when one failed. */
+static int call(plan_t *p, int k, int first, int last, double t, double h_all, outcome_t *o)
+{
+    instance_t *s = &p->inst[k];
+    double c0 = 0.0;
+    int bad = 0;
+    enter(p, k);
+    if (p->timing)
+        c0 = now();
+    for (int phase = first; phase <= last && !bad; phase++)
+        bad = phase == FN_SET ? put(s, k, o)
+            : phase == FN_STEP ? step(s, t, h_all > 0.0 ? h_all : s->step, k, o)
+            : get(s, k, o);
+    if (p->timing)
+        s->call_time += now() - c0;
+    return bad;
+}
+
+/* One tick: the instances with j % every == 0, each by its own step (h when single-rate):
+ * Gauss-Seidel all three calls of one instance after the other's, Jacobi each call of all
+ * instances before the next call. */
 static int tick(plan_t *p, int j, double t, double h_all, outcome_t *o)
 {
-    int k;
-    double c0 = 0.0;
-    if (p->jacobi) {
-        for (int phase = 0; phase < 3; phase++) {
-            for (k = 0; k < p->n_inst; k++) {
-                instance_t *s = &p->inst[k];
-                int bad;
-                if (j % s->every)
-                    continue;
-                enter(p, k);
-                if (p->timing)
-                    c0 = now();
-                bad = phase == 0 ? put(s, k, o)
-                    : phase == 1 ? step(s, t, h_all > 0.0 ? h_all : s->step, k, o)
-                    : get(s, k, o);
-                if (p->timing)
-                    s->call_time += now() - c0;
-                if (bad)
-                    return 1;
-            }
-        }
-        return 0;
-    }
-    for (k = 0; k < p->n_inst; k++) {
-        instance_t *s = &p->inst[k];
-        int bad;
-        if (j % s->every)
-            continue;
-        enter(p, k);
-        if (p->timing)
-            c0 = now();
-        bad = put(s, k, o) || step(s, t, h_all > 0.0 ? h_all : s->step, k, o) || get(s, k, o);
-        if (p->timing)
-            s->call_time += now() - c0;
-        if (bad)
-            return 1;
-    }
+    const int calls = p->jacobi ? 3 : 1;
+    for (int c = 0; c < calls; c++)
+        for (int k = 0; k < p->n_inst; k++)
+            if (j % p->inst[k].every == 0
+                && call(p, k, p->jacobi ? c : FN_SET, p->jacobi ? c : FN_GET, t, h_all, o))
+                return 1;
     return 0;
 }
 
