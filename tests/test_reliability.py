@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from c_fmu import build_c_fmu
 
-from cosim.core.results import RunResult
+from cosim.core.results import Probe, RunResult, StreamingResult, column_names, replay_metrics
 from cosim.core.ssp import SystemDescriptionError, check_system, read_system, safe_extract
 from cosim.runs.campaign import Campaign, CampaignError
 
@@ -327,3 +327,36 @@ def test_partial_results_are_exact_rows_of_the_run(built, faulty, tmp_path):
     a = np.genfromtxt(out_ok / "abrupt_p.csv", delimiter=",", skip_header=1)
     b = np.genfromtxt(out_bad / "abrupt_p.partial.csv", delimiter=",", skip_header=1)
     np.testing.assert_array_equal(a[: len(b)], b)
+
+
+# ---------------------------------------------------------------- streaming: rows or blocks
+def test_rows_streamed_one_by_one_or_in_blocks_give_the_same_file_and_figures(tmp_path):
+    """The reference puts its rows one at a time (``put_row``), the co-simulation in blocks
+    (``put_rows``): the same rows give the same file, probe, summary and plot rows, bit for
+    bit, and the figures replayed from the file are those of the probe."""
+    rng = np.random.default_rng(7)
+    n = 523
+    rows = rng.normal(size=(n, len(column_names())))
+    rows[:, 0] = np.arange(n) * 1e-3                     # time
+    rows[5, column_names().index("p_a")] = np.nan         # passed over by the maxima
+    got = {}
+    for how in ("rows", "blocks"):
+        probe = Probe(tmp_path / f"probe-{how}")
+        rec = StreamingResult(tmp_path / f"{how}.csv", "abrupt", "p", "cosim", n, probe)
+        rec.stride = 7
+        if how == "rows":
+            for k, row in enumerate(rows.tolist()):
+                rec.put_row(k, row)
+        else:
+            for k in range(0, n, 100):
+                rec.put_rows(k, rows[k:k + 100])
+        rec.finish(wall_time=0.0)
+        got[how] = ((tmp_path / f"{how}.csv").read_bytes(), probe.values(), rec.summary(),
+                    rec._plot)
+    a, b = got["rows"], got["blocks"]
+    assert a[0] == b[0] and a[1] == b[1] and a[3] == b[3]
+    assert json.dumps(a[2], sort_keys=True) == json.dumps(b[2], sort_keys=True)
+    replayed = replay_metrics(tmp_path / "blocks.csv")
+    assert replayed["rows"] == n and replayed["last_t"] == pytest.approx(rows[-1, 0])
+    for key in ("sum_e2", "max_e", "max_p", "energy"):
+        assert replayed[key] == pytest.approx(b[1][key], rel=1e-8)   # 10 digits in the file

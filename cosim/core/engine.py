@@ -66,7 +66,7 @@ def recover_rows(probe_path: Path, csv_path: Path) -> int:
     not yet handed to the recorder (kept in the probe's rows file, see
     :attr:`cosim.core.results.Probe.rows_path`); returns how many. The rows are written as
     :class:`~cosim.core.results.StreamingResult` writes them."""
-    from .results import Probe, column_names
+    from .results import Probe, row_format
 
     probe = Probe(probe_path, create=False)
     raw_path = probe.rows_path
@@ -79,7 +79,7 @@ def recover_rows(probe_path: Path, csv_path: Path) -> int:
         return 0
     raw = np.fromfile(raw_path, dtype=np.float64)
     raw = raw[:raw.size // width * width].reshape(-1, width)[skip:made]
-    fmt = ",".join(["%.10g"] * len(column_names())) + "\n"
+    fmt = row_format()
     with open(csv_path, "a") as f:
         f.write("".join(fmt % tuple(r) for r in rows_from_samples(raw).tolist()))
     return len(raw)

@@ -61,6 +61,7 @@ import shutil
 import tempfile
 import time as _time
 from collections.abc import Callable, Sequence
+from ctypes import addressof, byref, c_double
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -68,6 +69,7 @@ import numpy as np
 
 from . import native_loop
 from .fmu_adapter import FmuCallError, FmuInstance, Transfer
+from .results import PROBE_FIELDS
 from .ssp import FmuSpec, SystemDescriptionError, SystemSpec, check_value, safe_extract
 
 
@@ -479,7 +481,7 @@ class Execution:
         keep = [inst]
         for k, s in enumerate(self._steps):
             fn = s.fmu.functions()
-            override = (L.c_double * max(1, s.inputs.n))()
+            override = (c_double * max(1, s.inputs.n))()
             sources = []
             for i, (src, j) in enumerate(s.sources):
                 if i in s.overrides:
@@ -491,17 +493,17 @@ class Execution:
             keep += [override, src_ptrs]
             x = inst[k]
             x.component, x.set_real, x.get_real, x.do_step = fn
-            x.in_vrs, x.n_in = L.ctypes.addressof(s.inputs.vrs), s.inputs.n
-            x.in_values, x.in_sources = L.ctypes.addressof(s.inputs.values), \
-                L.ctypes.addressof(src_ptrs)
-            x.out_vrs, x.n_out = L.ctypes.addressof(s.outputs.vrs), s.outputs.n
-            x.out_values = L.ctypes.addressof(s.outputs.values)
+            x.in_vrs, x.n_in = addressof(s.inputs.vrs), s.inputs.n
+            x.in_values, x.in_sources = addressof(s.inputs.values), \
+                addressof(src_ptrs)
+            x.out_vrs, x.n_out = addressof(s.outputs.vrs), s.outputs.n
+            x.out_values = addressof(s.outputs.values)
             x.step, x.every, x.index = s.step, self.ticks // self.steps[s.name], s.index
         plan = L.Plan()
         plan.inst, plan.n_inst = inst, len(self._steps)
         plan.ticks, plan.jacobi, plan.timing = self.ticks, self.coupling == "jacobi", 1
         plan.t0, plan.h = self.t0, self.h
-        base = L.ctypes.addressof(plan)
+        base = addressof(plan)
         clock = (base + L.Plan.time_cell.offset, base + L.Plan.tick_time_cell.offset)
 
         def address(cell):
@@ -516,10 +518,10 @@ class Execution:
             cells = [address(c) for sm in self.samplers for c in getattr(sm, part)]
             ptrs = L.pointers(cells)
             keep.append(ptrs)
-            setattr(plan, part, L.ctypes.addressof(ptrs))
+            setattr(plan, part, addressof(ptrs))
             widths.append(len(cells))
         plan.n_start, plan.n_end, plan.n_tick = widths
-        self._loop = (plan, keep, widths, dict(overrides_of(self._steps)))
+        self._loop = (plan, keep, widths, overrides_of(self._steps))
         return self._loop
 
     def _rows_buffer(self, n_steps: int, width: int) -> np.ndarray:
@@ -546,8 +548,6 @@ class Execution:
         plan.tick_rows = tick_rows.ctypes.data if tick_rows.size else None
         plan.probe = plan.probe_pending = None
         if self.probe is not None:
-            from .results import PROBE_FIELDS
-
             mem = self.probe.mem
             cell = mem.itemsize
             mem[PROBE_FIELDS.index("pending_from")] = self.n
@@ -559,8 +559,8 @@ class Execution:
         outcome = L.Outcome()
         crash = None
         try:
-            done = L.library().backhoe_master_run(L.ctypes.byref(plan), self.n, n_steps,
-                                                  L.ctypes.byref(outcome))
+            done = L.library().backhoe_master_run(byref(plan), self.n, n_steps,
+                                                  byref(outcome))
         except OSError as exc:  # an access violation inside an FMU (Windows) surfaces here
             done, crash = 0, exc
         for s, x in zip(self._steps, plan.inst[:plan.n_inst], strict=True):

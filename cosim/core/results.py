@@ -55,6 +55,12 @@ def column_names() -> list[str]:
     return cols
 
 
+def row_format() -> str:
+    """One CSV row as :class:`StreamingResult` writes it: ``%``-format of the
+    :func:`column_names` values, 10 significant digits each."""
+    return ",".join(["%.10g"] * len(column_names())) + "\n"
+
+
 @dataclass
 class RunResult:
     """Time series and metadata of one scenario x controller run."""
@@ -79,16 +85,6 @@ class RunResult:
         """Store the values of sample ``k`` (names of :data:`SCALARS` and :data:`VECTORS`)."""
         for key, value in values.items():
             self.data[key][k] = value
-        self.n = max(self.n, k + 1)
-
-    def put_row(self, k: int, row) -> None:
-        """Store sample ``k`` given as one CSV row (:func:`column_names` order)."""
-        d = self.data
-        d["t"][k], d["x_ref"][k], d["v_ref"][k], d["a_ref"][k] = row[0:4]
-        d["x"][k], d["v"][k], d["u"][k] = row[4:8], row[8:12], row[12:16]
-        for j, name in enumerate(SCALARS[4:]):
-            d[name][k] = row[17 + j]
-        d["tool"][k], d["f_tool"][k] = row[24:26], row[26:28]
         self.n = max(self.n, k + 1)
 
     def put_rows(self, k: int, rows) -> None:
@@ -255,7 +251,7 @@ class StreamingResult:
         self.wall_time = math.nan
         self.probe = probe
         cols = column_names()
-        self._fmt = ",".join(["%.10g"] * len(cols)) + "\n"
+        self._fmt = row_format()
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         os.write(self._fd, (",".join(cols) + "\n").encode())
         self.stride = max(1, math.ceil(expected_rows / self.PLOT_ROWS))
@@ -344,8 +340,7 @@ class StreamingResult:
     def decimated(self) -> RunResult:
         """Every ``stride``-th row in memory (for the plot)."""
         res = RunResult.empty(self.scenario, self.controller, self.engine, len(self._plot))
-        for j, row in enumerate(self._plot):
-            res.put_row(j, row)
+        res.put_rows(0, self._plot)
         res.finish(wall_time=self.wall_time, error=self.error)
         return res
 
