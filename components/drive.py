@@ -41,7 +41,10 @@ Leakage across the piston is treated explicitly (its time constant is tens of se
 Pressures are finally limited to ``[p_floor, p_ceiling]``; any volume removed by that hard limit
 is booked as relief flow, so the balance still closes.
 
-The sub-step loop is :func:`components.kernels.hydraulics.drive_step`; compiled from the same
+The step - the delayed commands and the sub-step loop - is
+:func:`components.kernels.hydraulics.drive_advance` (the sub-steps:
+:func:`~components.kernels.hydraulics.drive_step`), on the drive's state kept in the kernel's
+``DriveState``; compiled from the same
 file (:mod:`components.native`) when available: the same results to the last bit, about a
 twelfth of the time per step.
 
@@ -55,7 +58,6 @@ from __future__ import annotations
 
 import math
 import sys
-from collections import deque
 
 import numpy as np
 
@@ -136,23 +138,45 @@ class ValveCylinder:
         self._b_vec = tuple(float(b) for b in self._b)
         self._ix = int(np.flatnonzero(self._c)[0])  # index of x_v in the spool state
         self._disc: dict[float, tuple[tuple[float, ...], tuple[float, ...]]] = {}
-        # state
-        self.spool = [0.0] * self.n_spool
-        self.p_a = 0.0
-        self.p_b = 0.0
-        self.time = 0.0
-        self._hist: deque[tuple[float, float]] = deque()
-        self._u0 = 0.0
-        # outputs
-        self.force = 0.0
-        self.force_mean = 0.0
-        self.q_s = 0.0
-        self.q_t = 0.0
-        self.x_v = 0.0
-        self.compressed_volume_change = 0.0  # bookkeeping of the last step (m^3)
         self._kernel = _native.kernels("hydraulics", native)
         self._const = self.constants_for(self._kernel)
-        self._plan_h = None   # the step size of _plan, the SpoolStep of its sub-steps
+        # the state and the outputs of the last step, in the kernel's record (DriveState)
+        self._st = self._kernel.DriveState(self.delay)
+
+    # the state and outputs live in the kernel's DriveState, which a DriveStepper (the drive
+    # FMU's step without Python) steps as well
+    p_a = property(lambda self: self._st.p_a, lambda self, p: setattr(self._st, "p_a", p),
+                   doc="piston-side chamber pressure (Pa)")
+    p_b = property(lambda self: self._st.p_b, lambda self, p: setattr(self._st, "p_b", p),
+                   doc="rod-side chamber pressure (Pa)")
+    time = property(lambda self: self._st.time, doc="the drive's clock (s)")
+    force = property(lambda self: self._st.force, doc="``p_a A_A - p_b A_B`` (N)")
+    force_mean = property(lambda self: self._st.force_mean,
+                          doc="mean force over the last step (N)")
+    q_s = property(lambda self: self._st.q_s, doc="mean supply flow of the last step (m^3/s)")
+    q_t = property(lambda self: self._st.q_t, doc="mean tank flow of the last step (m^3/s)")
+    x_v = property(lambda self: self._st.x_v, doc="spool position (%), clipped to +-100")
+    compressed_volume_change = property(
+        lambda self: self._st.vol_c, doc="volume compressed in the last step (m^3)")
+
+    @property
+    def spool(self) -> list[float]:
+        """The spool's state (``n_spool`` values)."""
+        st = self._st
+        return [st.s0, st.s1, st.s2] if self.n_spool == 3 else [st.s0, st.s1]
+
+    @spool.setter
+    def spool(self, values) -> None:
+        if len(values) != self.n_spool:
+            raise InputRangeError(f"drive {self.name}: the spool has {self.n_spool} states, "
+                                  f"got {len(values)} values")
+        self._set_spool([float(v) for v in values])
+
+    @property
+    def state_record(self):
+        """The kernel's record of the drive's state (:class:`~components.kernels.hydraulics.
+        DriveState`), shared with a :class:`~components.kernels.hydraulics.DriveStepper`."""
+        return self._st
 
     @property
     def native(self) -> bool:
@@ -224,19 +248,27 @@ class ValveCylinder:
         """
         u = _finite(self.name, "command u", u)
         self.check_stroke(x)
-        self.p_a, self.p_b = self.null_pressures(force, p_s)
+        p_a, p_b = self.null_pressures(force, p_s)
         uc = min(max(u, -100.0), 100.0)
-        self.spool = self.settled_spool(uc)
-        self.time = float(t)
-        self._hist = deque()
-        self._u0 = uc
-        self.x_v = min(max(uc, -100.0), 100.0)
-        self.force = self.p_a * self.area_a - self.p_b * self.area_b
-        self.force_mean = self.force
-        o = opening(self.x_v, self._db)
-        self.q_s = self.orifice.supply_flow(o, p_s, self.p_a, self.p_b)
-        self.q_t = 0.0
-        self.compressed_volume_change = 0.0
+        st = self._st
+        self._set_spool(self.settled_spool(uc))
+        st.p_a, st.p_b = p_a, p_b
+        st.time = float(t)
+        del st.hist_t[:], st.hist_u[:]
+        st.head = 0
+        st.u0 = uc
+        st.x_v = min(max(uc, -100.0), 100.0)
+        st.force = p_a * self.area_a - p_b * self.area_b
+        st.force_mean = st.force
+        o = opening(st.x_v, self._db)
+        st.q_s = self.orifice.supply_flow(o, p_s, p_a, p_b)
+        st.q_t = 0.0
+        st.vol_c = 0.0
+
+    def _set_spool(self, spool) -> None:
+        st = self._st
+        st.s0, st.s1 = spool[0], spool[1]
+        st.s2 = spool[2] if self.n_spool == 3 else 0.0
 
     def check_stroke(self, x: float) -> float:
         """Raise :class:`InputRangeError` unless ``0 <= x <= stroke``."""
@@ -250,15 +282,21 @@ class ValveCylinder:
     # ------------------------------------------------------------------ state
     def get_state(self) -> tuple:
         """Complete state as plain data (for FMU get/set state and rollback)."""
-        return (tuple(self.spool), self.p_a, self.p_b, self.time, tuple(self._hist), self._u0,
-                self.force, self.force_mean, self.q_s, self.q_t, self.x_v)
+        st = self._st
+        k = st.head
+        return (tuple(self.spool), st.p_a, st.p_b, st.time, tuple(st.hist_t[k:]),
+                tuple(st.hist_u[k:]), st.u0, st.force, st.force_mean, st.q_s, st.q_t, st.x_v,
+                st.vol_c)
 
     def set_state(self, state: tuple) -> None:
         """Restore a state returned by :meth:`get_state`."""
-        (spool, self.p_a, self.p_b, self.time, hist, self._u0, self.force, self.force_mean,
-         self.q_s, self.q_t, self.x_v) = state
-        self.spool = list(spool)
-        self._hist = deque(hist)
+        st = self._st
+        (spool, st.p_a, st.p_b, st.time, hist_t, hist_u, st.u0, st.force, st.force_mean,
+         st.q_s, st.q_t, st.x_v, st.vol_c) = state
+        self._set_spool(spool)
+        st.hist_t[:] = hist_t
+        st.hist_u[:] = hist_u
+        st.head = 0
 
     # ------------------------------------------------------------------ stepping
     def step(self, u: float, p_s: float, x: float, v: float, h: float,
@@ -279,7 +317,7 @@ class ValveCylinder:
             ok = False
         if ok:
             if t is not None:
-                self.time = float(t)
+                self._st.time = float(t)
             self._step(100.0 if u > 100.0 else (-100.0 if u < -100.0 else u), p_s, x, v, h)
             return
         name = self.name
@@ -295,7 +333,7 @@ class ValveCylinder:
                 f"drive {name}: supply pressure p_s = {p_s:.6g} Pa outside [0, {self._pmax:.6g}]"
             )
         if t is not None:
-            self.time = _finite(name, "time t", t)
+            self._st.time = _finite(name, "time t", t)
         self._step(min(max(u, -100.0), 100.0), p_s, x, v, h)
 
     def _disc_for(self, hs: float):
@@ -308,71 +346,32 @@ class ValveCylinder:
             self._disc[key] = d
         return d
 
-    def _delayed(self, t: float) -> float:
-        """Command in force at time ``t - delay`` (commands are held from their step start)."""
-        hist = self._hist
-        td = t - self.delay + 1e-9
-        while len(hist) > 1 and hist[1][0] <= td:
-            hist.popleft()
-        if hist and hist[0][0] <= td:
-            return hist[0][1]
-        return self._u0
-
-    def _delayed_commands(self, t0: float, hs: float, n: int):
-        """The delayed command of each of the ``n`` sub-steps from ``t0`` (:meth:`_delayed` of
-        each start), as one float when they are all the same (the usual case)."""
-        first = self._delayed(t0)
-        hist = self._hist
-        td_last = t0 + (n - 1) * hs - self.delay + 1e-9
-        if (len(hist) < 2 or hist[1][0] > td_last) and (
-                hist[0][0] <= t0 - self.delay + 1e-9 or hist[0][0] > td_last):
-            return first   # no command changes between the first and the last sub-step
-        return [first] + [self._delayed(t0 + k * hs) for k in range(1, n)]
-
-    def _step(self, u: float, p_s: float, x: float, v: float, h: float) -> None:
-        """The sub-steps of :func:`components.kernels.hydraulics.drive_step`."""
-        kernel = self._kernel
-        if h != self._plan_h:
+    def plan_for(self, h: float):
+        """The state's sub-step plan made for the step size ``h`` (s): ``n = ceil(h / h_max)``
+        sub-steps and the spool's zero-order hold over each."""
+        st = self._st
+        if h != st.plan_h:
             n = max(1, math.ceil(h / self.h_max - 1e-9))
             hs = h / n
-            self._plan = kernel.SpoolStep(n, hs, *self._disc_for(hs))
-            self._plan_h = h
-        plan = self._plan
-        t0 = self.time
-        if self.delay > 0.0:
-            self._hist.append((t0, u))
-            u = self._delayed_commands(t0, plan.hs, plan.n)
-        us = None
-        if isinstance(u, list):
-            u, us = 0.0, u
-        s = self.spool
+            st.plan = self._kernel.SpoolStep(n, hs, *self._disc_for(hs))
+            st.plan_h = h
+        return st.plan
+
+    def _step(self, u: float, p_s: float, x: float, v: float, h: float) -> None:
+        """One step of :func:`components.kernels.hydraulics.drive_advance` (the sub-steps of
+        :func:`~components.kernels.hydraulics.drive_step` on the delayed commands)."""
+        self.plan_for(h)
+        st = self._st
         try:
-            (bad, vol_s, vol_t, vol_c, impulse, s0, s1, s2, p_a, p_b) = kernel.drive_step(
-                self._const, plan, s[0], s[1], s[2] if self.n_spool == 3 else 0.0,
-                self.p_a, self.p_b, u, us, p_s, x, v)
+            bad = self._kernel.drive_advance(self._const, st, u, p_s, x, v, h, st.time)
         except KERNEL_FAILURES as exc:
             raise FloatingPointError(f"drive {self.name}: step failed ({exc}); not taken") \
                 from None
-        s = [s0, s1, s2] if self.n_spool == 3 else [s0, s1]
         if bad:
-            self._refuse(p_a, p_b, s)
-        self._finish(s, p_a, p_b, t0 + h, h, vol_s, vol_t, vol_c, impulse)
-
-    def _refuse(self, p_a, p_b, s):
-        raise FloatingPointError(f"drive {self.name}: step produced a non-finite state "
-                                 f"(p_a {p_a!r}, p_b {p_b!r}, spool {s!r}); not taken")
-
-    def _finish(self, s, p_a, p_b, t, h, vol_s, vol_t, vol_c, impulse) -> None:
-        self.spool = s
-        self.p_a, self.p_b = p_a, p_b
-        self.time = t
-        xv = s[self._ix]
-        self.x_v = 100.0 if xv > 100.0 else (-100.0 if xv < -100.0 else xv)
-        self.force = p_a * self.area_a - p_b * self.area_b
-        self.force_mean = impulse / h
-        self.q_s = vol_s / h
-        self.q_t = vol_t / h
-        self.compressed_volume_change = vol_c
+            raise FloatingPointError(
+                f"drive {self.name}: step produced a non-finite "
+                f"{'state' if bad == 1 else 'output'} (p_a {st.p_a_bad!r}, p_b "
+                f"{st.p_b_bad!r}); not taken")
 
     # ------------------------------------------------------------------ continuous form
     @property

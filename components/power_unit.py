@@ -87,16 +87,32 @@ class PowerUnit:
         self._a = np.array([[0.0, 1.0], [-w * w, -2.0 * params.zeta_swash * w]])
         self._b = np.array([0.0, w * w])
         self._disc: dict[float, tuple[float, ...]] = {}
-        self.p_s = 0.0
-        self.alpha = 0.0
-        self.alpha_dot = 0.0
-        self.z = 0.0
-        self.q_pump = 0.0
-        self.swash = 0.0
         self._kernel = _native.kernels("hydraulics", native)
-        self._plan_h = None      # step size of _plan, the SwashStep of its sub-steps
+        # the state and the outputs of the last step, in the kernel's record (PumpState)
+        self._st = self._kernel.PumpState()
         self._const = None
         self._const_of = None    # the parameters the constants were made from
+
+    # the state and outputs live in the kernel's PumpState, which a PumpStepper (the power
+    # unit FMU's step without Python) steps as well
+    @staticmethod
+    def _field(name: str, doc: str, settable: bool = True):
+        return property(lambda self: getattr(self._st, name),
+                        (lambda self, v: setattr(self._st, name, v)) if settable else None,
+                        doc=doc)
+
+    p_s = _field("p_s", "supply pressure (Pa)")
+    alpha = _field("alpha", "swash-plate angle, relative (the state, not clipped)")
+    alpha_dot = _field("alpha_dot", "its rate (1/s)")
+    z = _field("z", "the compensator's integral")
+    q_pump = _field("q_pump", "mean pump flow over the last step (m^3/s)", False)
+    swash = _field("swash", "swash-plate angle clipped to 0..1", False)
+
+    @property
+    def state_record(self):
+        """The kernel's record of the unit's state (:class:`~components.kernels.hydraulics.
+        PumpState`), shared with a :class:`~components.kernels.hydraulics.PumpStepper`."""
+        return self._st
 
     @property
     def native(self) -> bool:
@@ -139,12 +155,13 @@ class PowerUnit:
                 f"power unit: load flow q_load = {q_load:.6g} m^3/s plus leakage cannot be "
                 f"delivered at p_s = {p_s:.6g} Pa (pump maximum {self.q_max:.6g} m^3/s)"
             )
-        self.p_s = p_s
-        self.alpha = alpha
-        self.alpha_dot = 0.0
-        self.z = min(max(alpha - p.k_p * (p.p_cmd - p_s), 0.0), 1.0)
-        self.q_pump = self.q_max * alpha
-        self.swash = alpha
+        st = self._st
+        st.p_s = p_s
+        st.alpha = alpha
+        st.alpha_dot = 0.0
+        st.z = min(max(alpha - p.k_p * (p.p_cmd - p_s), 0.0), 1.0)
+        st.q_pump = self.q_max * alpha
+        st.swash = alpha
 
     def get_state(self) -> tuple[float, ...]:
         """Complete state as plain data (for FMU get/set state)."""
@@ -152,7 +169,8 @@ class PowerUnit:
 
     def set_state(self, state) -> None:
         """Restore a state returned by :meth:`get_state`."""
-        self.p_s, self.alpha, self.alpha_dot, self.z, self.q_pump, self.swash = state
+        st = self._st
+        st.p_s, st.alpha, st.alpha_dot, st.z, st.q_pump, st.swash = state
 
     def step(self, q_load: float, h: float) -> None:
         """Advance one exchange step ``h`` (s) with the total load flow ``q_load`` (m^3/s) held.
@@ -171,15 +189,6 @@ class PowerUnit:
             raise InputRangeError(f"power unit: step size h must be > 0, got {h!r}")
         self._step(q_load, h)
 
-    def _refuse(self, ps, al):
-        raise FloatingPointError(f"power unit: step produced a non-finite state "
-                                 f"(p_s {ps!r}, swash {al!r}); not taken")
-
-    def _finish(self, ps, al, ad_, z, vol_pump, h) -> None:
-        self.p_s, self.alpha, self.alpha_dot, self.z = ps, al, ad_, z
-        self.q_pump = vol_pump / h
-        self.swash = 0.0 if al < 0.0 else (1.0 if al > 1.0 else al)
-
     def _disc_for(self, hs: float) -> tuple[float, ...]:
         """``(a00, a01, a10, a11, b0, b1)`` of the swash plate's ZOH over ``hs``."""
         key = round(hs, 15)
@@ -190,23 +199,30 @@ class PowerUnit:
             self._disc[key] = d
         return d
 
-    def _step(self, q_load: float, h: float) -> None:
-        """The sub-steps of :func:`components.kernels.hydraulics.pump_step`."""
-        kernel = self._kernel
-        if h != self._plan_h:
+    def plan_for(self, h: float):
+        """The state's sub-step plan made for the step size ``h`` (s): ``n = ceil(h / h_max)``
+        sub-steps and the swash plate's zero-order hold over each."""
+        st = self._st
+        if h != st.plan_h:
             n = max(1, math.ceil(h / self.h_max - 1e-9))
             hs = h / n
-            self._plan = kernel.SwashStep(n, hs, *self._disc_for(hs))
-            self._plan_h = h
+            st.plan = self._kernel.SwashStep(n, hs, *self._disc_for(hs))
+            st.plan_h = h
+        return st.plan
+
+    def _step(self, q_load: float, h: float) -> None:
+        """One step of :func:`components.kernels.hydraulics.pump_advance` (the sub-steps of
+        :func:`~components.kernels.hydraulics.pump_step`)."""
+        self.plan_for(h)
+        st = self._st
         try:
-            bad, ps, al, ad_, z, vol_pump = kernel.pump_step(
-                self.constants, self._plan, self.p_s, self.alpha, self.alpha_dot, self.z,
-                q_load)
+            bad = self._kernel.pump_advance(self.constants, st, q_load, h)
         except (ValueError, ZeroDivisionError, OverflowError) as exc:
             raise FloatingPointError(f"power unit: step failed ({exc}); not taken") from None
         if bad:
-            self._refuse(ps, al)
-        self._finish(ps, al, ad_, z, vol_pump, h)
+            raise FloatingPointError(
+                f"power unit: step produced a non-finite {'state' if bad == 1 else 'output'} "
+                f"(p_s {st.p_s_bad!r}, swash {st.alpha_bad!r}); not taken")
 
     # ------------------------------------------------------------------ continuous form
     n_states = 4

@@ -203,6 +203,8 @@ class BackhoeSlave(Fmi2Slave):
         self._initialized = False
         self._fmi_values = None   # the binary's array of the Real values, once it asks for it
         self._step_in, self._step_on_grid = None, None   # the last step size and its grid value
+        self._stepper = None      # the compiled step the binary calls (_fmi_stepper)
+        self._stepper_seen = 0    # its count of steps when the attributes last followed it
         self.time = 0.0
 
     # ------------------------------------------------------------------ declaration
@@ -415,6 +417,8 @@ class BackhoeSlave(Fmi2Slave):
                     raise InputRangeError(f"step size must be > 0 s, got {step_size!r}")
                 h = on_grid(h) or h  # a step below 1 ns stays as it is
                 self._step_in, self._step_on_grid = step_size, h
+                if self._stepper is not None:    # it takes the following steps of this size
+                    self._stepper.step_in, self._stepper.h = step_size, h
             self.check_inputs(t, inputs)
             rollback = self.rollback_on_bad_output
             if rollback:
@@ -530,6 +534,21 @@ class BackhoeSlave(Fmi2Slave):
         """The component's own state as plain data (for FMU get/set state)."""
         return None
 
+    def compiled_step(self):
+        """A stepper of the component's compiled kernel that takes this FMU's usual step on
+        the binary's value array (:meth:`_fmi_stepper`), or ``None`` (the default: every step
+        runs :meth:`do_step`). Called after initialisation, with :attr:`_fmi_values` set.
+
+        A stepper has ``step(t, h) -> int``, ``step_in``, ``h``, ``t`` and ``steps``: ``step``
+        takes the step exactly as :meth:`do_step` would - the same checks, arithmetic and
+        outputs, the state shared with the component - and returns 0, or changes nothing and
+        returns 1 for anything but the usual case (an input outside its range or not finite,
+        a step size other than ``step_in``, a step that would fail); it writes the outputs
+        into the array and counts ``steps``; ``t`` is the start of its last step (as the host
+        gave it, or on the grid), ``h`` the grid value of ``step_in`` (set by
+        :meth:`do_step`)."""
+        return None
+
     def set_model_state(self, state: Any) -> None:
         """Restore :meth:`model_state`."""
 
@@ -587,6 +606,9 @@ class BackhoeSlave(Fmi2Slave):
         changing = [vr for vr in vrs if kinds[vr] in (2, 4)]
         self._fmi_inputs = _runs(table, inputs)
         self._fmi_changing = _runs(table, changing)
+        self._fmi_set_changing = tuple(
+            (lo, hi, _setter(table[vr] for vr in range(lo, hi)))
+            for lo, hi, _ in self._fmi_changing)
         self._fmi_all = _runs(table, vrs)
         self._fmi_vr = {name: vr for vr, name in table.items()}
         self._fmi_set_inputs = _setter(table[vr] for vr in inputs)
@@ -600,9 +622,25 @@ class BackhoeSlave(Fmi2Slave):
         self._fmi_push(everything=True)
         return array, ctypes.addressof(array), n, kinds, lows, highs
 
+    def _fmi_stepper(self):
+        """For the binary, after initialisation: the ``step(t, h)`` it calls in
+        ``fmi2DoStep`` before :meth:`do_step` (which runs when it returns 1), or ``None``.
+        The attributes follow the array again at the next :meth:`_fmi_pull`."""
+        self._stepper = None
+        if self._fmi_values is None or self._in_init:
+            return None
+        stepper = self.compiled_step()
+        if stepper is None:
+            return None
+        if self._step_in is not None:
+            stepper.step_in, stepper.h = self._step_in, self._step_on_grid
+        self._stepper, self._stepper_seen = stepper, stepper.steps
+        return stepper.step
+
     def _fmi_pull(self) -> list:
-        """The inputs from the binary's array into the attributes; returns them in the order
-        of their declaration."""
+        """The inputs from the binary's array into the attributes - and, after steps of the
+        compiled stepper, the outputs, locals and time; returns the inputs in the order of
+        their declaration."""
         values = self._fmi_values
         runs = self._fmi_inputs
         if len(runs) == 1:                       # the usual layout: one slice
@@ -610,6 +648,12 @@ class BackhoeSlave(Fmi2Slave):
         else:
             got = [x for lo, hi, _ in runs for x in values[lo:hi].tolist()]
         self._fmi_set_inputs(self.__dict__, got)
+        stepper = self._stepper
+        if stepper is not None and stepper.steps != self._stepper_seen:
+            for lo, hi, put in self._fmi_set_changing:
+                put(self.__dict__, values[lo:hi].tolist())
+            self.time = on_grid(on_grid(stepper.t) + stepper.h)
+            self._stepper_seen = stepper.steps
         return got if self._fmi_inputs_in_order else list(self._read_inputs(self))
 
     def _fmi_publish(self, outputs) -> None:

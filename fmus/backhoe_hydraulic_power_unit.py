@@ -79,6 +79,22 @@ class HydraulicPowerUnit(BackhoeSlave):
                 raise ValueError(f"parameter p_cmd rejected: {exc}") from None
         m.step(self._q_load(), h)
         self._publish()
+        if self._stepper is not None:     # the constants of a new set point
+            self._stepper.c = m.constants
+
+    def compiled_step(self):
+        """The unit's step on the binary's array
+        (:class:`components.kernels.hydraulics.PumpStepper`)."""
+        if sorted(_LOADS) != sorted(self._inputs):
+            return None
+        m = self.model
+        vr = self._fmi_vr
+        lows = dict(zip(self._inputs, self._lows, strict=True))
+        highs = dict(zip(self._inputs, self._highs, strict=True))
+        return m.kernel.PumpStepper(
+            m.constants, m.state_record, self._fmi_values, [vr[n] for n in _LOADS],
+            [lows[n] for n in _LOADS], [highs[n] for n in _LOADS],
+            [vr[n] for n in ("p_s", "q_pump", "swash")], vr["p_cmd"])
 
     def _publish(self) -> None:
         m = self.model

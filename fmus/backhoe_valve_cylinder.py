@@ -31,7 +31,7 @@ from components.parameters.hydraulics import drive_params
 from components.parameters.names import CYLINDERS
 from components.parameters.settings import DRIVE_SETTINGS, drive_from_settings
 
-from .backhoe_fmu_base import BackhoeSlave
+from .backhoe_fmu_base import BackhoeSlave, on_grid
 
 #: strokes up to this far past an end stop are clamped (the compliant end stops of the arm
 #: model let a stroke pass them by a few millimetres under the largest forces)
@@ -120,6 +120,22 @@ class ValveCylinder(BackhoeSlave):
         m = self.model
         self.f, self.f_mean = m.force, m.force_mean
         self.p_a, self.p_b, self.q_s, self.x_v = m.p_a, m.p_b, m.q_s, m.x_v
+
+    def compiled_step(self):
+        """The drive's step on the binary's array
+        (:class:`components.kernels.hydraulics.DriveStepper`): the inputs ``u, p_s, x, v``
+        and ``f_hold`` (checked only), the six outputs."""
+        m = self.model
+        vr = self._fmi_vr
+        lows = dict(zip(self._inputs, self._lows, strict=True))
+        highs = dict(zip(self._inputs, self._highs, strict=True))
+        inputs = ("u", "p_s", "x", "v", "f_hold")
+        if sorted(inputs) != sorted(self._inputs):
+            return None
+        return m.kernel.DriveStepper(
+            m.constants, m.state_record, self._fmi_values, [vr[n] for n in inputs],
+            [lows[n] for n in inputs], [highs[n] for n in inputs],
+            [vr[n] for n in ("f", "f_mean", "p_a", "p_b", "q_s", "x_v")], on_grid)
 
     def model_state(self):
         return None if self.model is None else self.model.get_state()

@@ -16,6 +16,9 @@ The loads (a few comparisons per step) stay plain Python in :mod:`components.loa
 
 A kernel takes a typed record of constants (a class of the same module, made by the
 component that owns the parameters) and plain floats, and checks nothing; the components'
-public methods check their inputs once. Passing a record of another kind is an error that
-names it (the compiled kernels check the type of every record).
+public methods check their inputs once. The drive and the power unit keep their state in a
+record of the kernel too (``DriveState``, ``PumpState``), which the components' methods and
+the FMUs' compiled steps (``DriveStepper``, ``PumpStepper``: the usual FMU step on the FMU
+binary's value array, with the FMU's input checks) advance alike. Passing a record of another
+kind is an error that names it (the compiled kernels check the type of every record).
 """

@@ -51,6 +51,45 @@ cpdef tuple drive_step(DriveConstants c, SpoolStep d, double s0, double s1, doub
                        double p_a, double p_b, double u, object us, double p_s, double x,
                        double v)
 
+cdef class DriveState:
+    cdef public double delay, s0, s1, s2, p_a, p_b, time, u0
+    cdef public list hist_t, hist_u
+    cdef public Py_ssize_t head
+    cdef public double force, force_mean, q_s, q_t, x_v, vol_c, plan_h, p_a_bad, p_b_bad
+    cdef public SpoolStep plan
+
+
+@cython.locals(ht=list, td=double, k=Py_ssize_t, end=Py_ssize_t)
+cpdef double drive_delayed(DriveState st, double t) except? -1.0
+
+@cython.locals(ht=list, k=Py_ssize_t, td_last=double, us=list, j=int)
+cpdef object drive_commands(DriveState st, double t0, double hs, int n, double first)
+
+@cython.locals(d=SpoolStep, us=object, pushed=int, bad=int, vol_s=double, vol_t=double,
+               vol_c=double, impulse=double, s0=double, s1=double, s2=double, p_a=double,
+               p_b=double, xv=double, force=double, force_mean=double, q_s=double,
+               q_t=double)
+cpdef int drive_advance(DriveConstants c, DriveState st, double u, double p_s, double x,
+                        double v, double h, double t0) except -1
+
+
+cdef class DriveStepper:
+    cdef public DriveConstants c
+    cdef public DriveState st
+    cdef public double[::1] values
+    cdef public Py_ssize_t n_in
+    cdef public int[::1] inputs, outputs
+    cdef public double[::1] lows, highs
+    cdef public object grid
+    cdef public double step_in, h, t
+    cdef public long steps
+
+    @cython.locals(st=DriveState, values='double[::1]', inputs='int[::1]', lows='double[::1]',
+                   highs='double[::1]', outputs='int[::1]', i=Py_ssize_t, value=double,
+                   u=double)
+    cpdef int step(self, double t, double h) except -1
+
+
 cpdef (double, double) port_flows(double ka, double kb, double ptr, double o, double p_s,
                                   double p_a, double p_b)
 
@@ -85,6 +124,32 @@ cpdef (double, double) relief(double p, double g, double prel)
                cc=double, dps=double, bad=int, _k=int)
 cpdef tuple pump_step(PumpConstants c, SwashStep d, double ps, double al, double ad_, double z,
                       double q_load)
+
+cdef class PumpState:
+    cdef public double p_s, alpha, alpha_dot, z, q_pump, swash, plan_h, p_s_bad, alpha_bad
+    cdef public SwashStep plan
+
+
+@cython.locals(bad=int, ps=double, al=double, ad_=double, z=double, vol_pump=double,
+               q_pump=double)
+cpdef int pump_advance(PumpConstants c, PumpState st, double q_load, double h) except -1
+
+
+cdef class PumpStepper:
+    cdef public PumpConstants c
+    cdef public PumpState st
+    cdef public double[::1] values
+    cdef public int[::1] inputs, outputs
+    cdef public double[::1] lows, highs
+    cdef public Py_ssize_t i_pcmd
+    cdef public double step_in, h, t
+    cdef public long steps
+
+    @cython.locals(st=PumpState, values='double[::1]', inputs='int[::1]', lows='double[::1]',
+                   highs='double[::1]', outputs='int[::1]', i=Py_ssize_t, value=double,
+                   q_load=double)
+    cpdef int step(self, double t, double h) except -1
+
 
 @cython.locals(ps=double, al=double, ad_=double, z=double, e=double, u_raw=double, u=double,
                am=double, q_p=double, rel=double, dz=double, w=double)

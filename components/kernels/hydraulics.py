@@ -9,6 +9,7 @@ their arithmetic once; ``hydraulics.pxd`` declares its types for the compiled fo
 """
 
 import math
+from array import array
 
 
 class FluidConstants:
@@ -235,6 +236,196 @@ def drive_step(c, d, s0, s1, s2, p_a, p_b, u, us, p_s, x, v):
     return (bad, vol_s, vol_t, vol_c, impulse, s0, s1, s2, p_a, p_b)
 
 
+class DriveState:
+    """What a drive carries from one step to the next (:class:`components.drive.ValveCylinder`
+    keeps its state in one, so that its Python methods and a :class:`DriveStepper` step the
+    same state): the spool state ``s0..s2`` (``s2`` is 0 for a two-state spool), the chamber
+    pressures, the drive's clock, the commands its pure ``delay`` reads, the outputs of the
+    last step and the sub-step ``plan`` for the step size ``plan_h``.
+
+    The command history is two lists, ``hist_t`` (the start times of the steps) and
+    ``hist_u`` (their commands), of which the entries before ``head`` are spent; ``u0`` is
+    the command before the first of them.
+    """
+
+    def __init__(self, delay):
+        self.delay = delay
+        self.s0 = 0.0
+        self.s1 = 0.0
+        self.s2 = 0.0
+        self.p_a = 0.0
+        self.p_b = 0.0
+        self.time = 0.0
+        self.hist_t = []
+        self.hist_u = []
+        self.head = 0
+        self.u0 = 0.0
+        self.force = 0.0
+        self.force_mean = 0.0
+        self.q_s = 0.0
+        self.q_t = 0.0
+        self.x_v = 0.0
+        self.vol_c = 0.0
+        self.plan = None
+        self.plan_h = 0.0
+        self.p_a_bad = 0.0
+        self.p_b_bad = 0.0
+
+
+def drive_delayed(st, t):
+    """The command in force at ``t - delay`` (a command is held from the start of its step);
+    the entries of the history before it are spent."""
+    ht = st.hist_t
+    td = t - st.delay + 1e-9
+    k = st.head
+    end = len(ht)
+    while end - k > 1 and ht[k + 1] <= td:
+        k += 1
+    st.head = k
+    if end - k > 0 and ht[k] <= td:
+        return st.hist_u[k]
+    return st.u0
+
+
+def drive_commands(st, t0, hs, n, first):
+    """The delayed command of each of the ``n`` sub-steps of ``hs`` from ``t0``
+    (:func:`drive_delayed` of each start; ``first`` is that of ``t0``), or ``None`` when
+    they are all ``first`` (the usual case)."""
+    ht = st.hist_t
+    k = st.head
+    td_last = t0 + (n - 1) * hs - st.delay + 1e-9
+    if (len(ht) - k < 2 or ht[k + 1] > td_last) and (
+            ht[k] <= t0 - st.delay + 1e-9 or ht[k] > td_last):
+        return None
+    us = [first]
+    for j in range(1, n):
+        us.append(drive_delayed(st, t0 + j * hs))
+    return us
+
+
+def drive_advance(c, st, u, p_s, x, v, h, t0):
+    """One exchange step of ``h`` from ``t0`` of the drive of constants ``c`` and state
+    ``st``, inputs held (the command ``u`` already clipped to +-100 %), on the sub-step plan
+    ``st.plan`` (made for ``h``). Returns 0 when the step is taken; 1 when its new state, 2
+    when its outputs are not finite: the state is then as before the call, the rejected
+    pressures in ``st.p_a_bad``, ``st.p_b_bad``."""
+    d = st.plan
+    us = None
+    pushed = 0
+    if st.delay > 0.0:
+        st.hist_t.append(t0)
+        st.hist_u.append(u)
+        pushed = 1
+        u = drive_delayed(st, t0)
+        us = drive_commands(st, t0, d.hs, d.n, u)
+        if us is not None:
+            u = 0.0
+    (bad, vol_s, vol_t, vol_c, impulse, s0, s1, s2, p_a, p_b) = drive_step(
+        c, d, st.s0, st.s1, st.s2, st.p_a, st.p_b, u, us, p_s, x, v)
+    xv = s1 if c.ix == 1 else s0
+    force = p_a * c.aa - p_b * c.ab
+    force_mean = impulse / h
+    q_s = vol_s / h
+    q_t = vol_t / h
+    if not bad and not (math.isfinite(force) and math.isfinite(force_mean)
+                        and math.isfinite(q_s) and math.isfinite(q_t)):
+        bad = 2
+    if bad:
+        if pushed:
+            st.hist_t.pop()
+            st.hist_u.pop()
+        st.p_a_bad = p_a
+        st.p_b_bad = p_b
+        return bad
+    if st.head > 64:    # drop the spent commands now and then
+        del st.hist_t[:st.head]
+        del st.hist_u[:st.head]
+        st.head = 0
+    st.s0 = s0
+    st.s1 = s1
+    st.s2 = s2
+    st.p_a = p_a
+    st.p_b = p_b
+    st.time = t0 + h
+    st.x_v = 100.0 if xv > 100.0 else (-100.0 if xv < -100.0 else xv)
+    st.force = force
+    st.force_mean = force_mean
+    st.q_s = q_s
+    st.q_t = q_t
+    st.vol_c = vol_c
+    return 0
+
+
+class DriveStepper:
+    """A drive FMU's step on the FMU binary's array of variable values
+    (:mod:`fmus.backhoe_valve_cylinder`, ``docs/architecture.md``: a step without Python).
+
+    ``step(t, h)`` reads the inputs at the indices ``inputs`` of ``values``; when every one
+    lies inside ``[lows[i], highs[i]]`` (finite bounds: NaN and infinities fail), ``h`` is
+    the step size ``step_in`` that the plan of ``st`` was made for, and the step is taken
+    (:func:`drive_advance`), it writes the outputs ``f, f_mean, p_a, p_b, q_s, x_v`` at the
+    indices ``outputs``, counts the step in ``steps`` and returns 0. Otherwise it changes
+    nothing and returns 1: the FMU's Python ``do_step`` then takes the step, with its clamps,
+    messages and new plans. ``grid`` is the FMUs' clock (:func:`fmus.backhoe_fmu_base.on_grid`);
+    ``t`` the last step's start on it, ``h`` its step size (the grid value of ``step_in``).
+    The inputs are ``u, p_s, x, v`` and then any the drive does not read in a step
+    (``f_hold``: checked only).
+    """
+
+    def __init__(self, c, st, values, inputs, lows, highs, outputs, grid):
+        if len(inputs) < 4 or len(lows) != len(inputs) or len(highs) != len(inputs):
+            raise ValueError(f"DriveStepper: needs the indices and bounds of u, p_s, x, v "
+                             f"and of any further input, got {len(inputs)}, {len(lows)} and "
+                             f"{len(highs)}")
+        if len(outputs) != 6:
+            raise ValueError(f"DriveStepper: needs the indices of 6 outputs, got "
+                             f"{len(outputs)}")
+        self.c = c
+        self.st = st
+        self.values = values
+        self.n_in = len(inputs)
+        self.inputs = array("i", inputs)
+        self.lows = array("d", lows)
+        self.highs = array("d", highs)
+        self.outputs = array("i", outputs)
+        self.grid = grid
+        self.step_in = 0.0
+        self.h = 0.0
+        self.t = 0.0
+        self.steps = 0
+
+    def step(self, t, h):
+        """Take the step from ``t`` of ``h`` on the values (0), or decline it (1)."""
+        st = self.st
+        if h != self.step_in or st.plan_h != self.h or self.h <= 0.0:
+            return 1
+        values = self.values
+        inputs = self.inputs
+        lows = self.lows
+        highs = self.highs
+        for i in range(self.n_in):
+            value = values[inputs[i]]
+            if not (lows[i] <= value <= highs[i]):
+                return 1
+        u = values[inputs[0]]
+        t = self.grid(t)
+        st.time = t
+        if drive_advance(self.c, st, 100.0 if u > 100.0 else (-100.0 if u < -100.0 else u),
+                         values[inputs[1]], values[inputs[2]], values[inputs[3]], self.h,
+                         t) != 0:
+            return 1
+        outputs = self.outputs
+        values[outputs[0]] = st.force
+        values[outputs[1]] = st.force_mean
+        values[outputs[2]] = st.p_a
+        values[outputs[3]] = st.p_b
+        values[outputs[4]] = st.q_s
+        values[outputs[5]] = st.x_v
+        self.t = t
+        self.steps += 1
+        return 0
+
+
 def port_flows(ka, kb, ptr, o, p_s, p_a, p_b):
     """``(Q_A, Q_B)`` into the chambers (m^3/s) through a 4/3 valve of flow gains ``ka``,
     ``kb`` at the opening ``o`` (%), ``p_tr`` the transition pressure of :func:`signed_sqrt`:
@@ -397,6 +588,105 @@ def pump_step(c, d, ps, al, ad_, z, q_load):
             and math.isfinite(vol_pump)):
         bad = 1
     return (bad, ps, al, ad_, z, vol_pump)
+
+
+class PumpState:
+    """What the power unit carries from one step to the next
+    (:class:`components.power_unit.PowerUnit` keeps its state in one, shared with a
+    :class:`PumpStepper`): the supply pressure, the swash plate's angle and rate, the
+    compensator's integral, the outputs of the last step and the sub-step ``plan`` for the step
+    size ``plan_h``."""
+
+    def __init__(self):
+        self.p_s = 0.0
+        self.alpha = 0.0
+        self.alpha_dot = 0.0
+        self.z = 0.0
+        self.q_pump = 0.0
+        self.swash = 0.0
+        self.plan = None
+        self.plan_h = 0.0
+        self.p_s_bad = 0.0
+        self.alpha_bad = 0.0
+
+
+def pump_advance(c, st, q_load, h):
+    """One exchange step of ``h`` of the power unit of constants ``c`` and state ``st`` with
+    the load flow ``q_load`` held, on the plan ``st.plan`` (made for ``h``). Returns 0 when the
+    step is taken; 1 when its new state, 2 when its pump flow is not finite: the state is then
+    as before, the rejected pressure and swash angle in ``st.p_s_bad``, ``st.alpha_bad``."""
+    (bad, ps, al, ad_, z, vol_pump) = pump_step(c, st.plan, st.p_s, st.alpha, st.alpha_dot,
+                                                st.z, q_load)
+    q_pump = vol_pump / h
+    if not bad and not math.isfinite(q_pump):
+        bad = 2
+    if bad:
+        st.p_s_bad = ps
+        st.alpha_bad = al
+        return bad
+    st.p_s = ps
+    st.alpha = al
+    st.alpha_dot = ad_
+    st.z = z
+    st.q_pump = q_pump
+    st.swash = 0.0 if al < 0.0 else (1.0 if al > 1.0 else al)
+    return 0
+
+
+class PumpStepper:
+    """The power unit FMU's step on the FMU binary's array of variable values
+    (:mod:`fmus.backhoe_hydraulic_power_unit`; the contract of :class:`DriveStepper`).
+
+    The inputs are the four load flows (their sum, left to right, is ``q_load``), checked
+    against ``lows``/``highs``; the outputs ``p_s, q_pump, swash``. The set point at
+    ``i_pcmd`` must be the constants' ``pcmd``: a new one (tunable) goes to ``do_step``.
+    """
+
+    def __init__(self, c, st, values, inputs, lows, highs, outputs, i_pcmd):
+        if len(inputs) != 4 or len(lows) != 4 or len(highs) != 4 or len(outputs) != 3:
+            raise ValueError(f"PumpStepper: needs the indices and bounds of 4 inputs and the "
+                             f"indices of 3 outputs, got {len(inputs)}, {len(lows)}, "
+                             f"{len(highs)} and {len(outputs)}")
+        self.c = c
+        self.st = st
+        self.values = values
+        self.inputs = array("i", inputs)
+        self.lows = array("d", lows)
+        self.highs = array("d", highs)
+        self.outputs = array("i", outputs)
+        self.i_pcmd = i_pcmd
+        self.step_in = 0.0
+        self.h = 0.0
+        self.t = 0.0
+        self.steps = 0
+
+    def step(self, t, h):
+        """Take the step from ``t`` of ``h`` on the values (0), or decline it (1)."""
+        st = self.st
+        if h != self.step_in or st.plan_h != self.h or self.h <= 0.0:
+            return 1
+        values = self.values
+        inputs = self.inputs
+        lows = self.lows
+        highs = self.highs
+        for i in range(4):
+            value = values[inputs[i]]
+            if not (lows[i] <= value <= highs[i]):
+                return 1
+        if values[self.i_pcmd] != self.c.pcmd:
+            return 1
+        q_load = values[inputs[0]] + values[inputs[1]] + values[inputs[2]] + values[inputs[3]]
+        if not math.isfinite(q_load):
+            return 1
+        if pump_advance(self.c, st, q_load, self.h) != 0:
+            return 1
+        outputs = self.outputs
+        values[outputs[0]] = st.p_s
+        values[outputs[1]] = st.q_pump
+        values[outputs[2]] = st.swash
+        self.t = t
+        self.steps += 1
+        return 0
 
 
 def pump_rates(c, y, i0, q_load, dy):

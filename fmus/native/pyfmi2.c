@@ -746,7 +746,9 @@ typedef struct {
     double *lo, *hi;         /* an input's range (finite) */
     size_t n;
     int valid;               /* the array holds the slave's values: Step Mode after init */
-    int stale;               /* inputs were set in the array only: pull before Python runs */
+    int stale;               /* the slave's attributes lag the array (inputs set there, or a
+                              * step of ``fast``): pull before Python runs */
+    PyObject *fast;          /* the slave's compiled step, see "A step without Python" */
 } Values;
 
 typedef struct {
@@ -937,8 +939,8 @@ static void release_slave(Instance *in)
         in->method[i] = NULL;
     }
     PyObject *objs[] = {in->log_queue, in->slave, in->strings, in->values.array,
-                        in->values.pull};
-    for (size_t k = 0; k < 5; k++)
+                        in->values.pull, in->values.fast};
+    for (size_t k = 0; k < 6; k++)
         if (objs[k])
             py.DecRef(objs[k]);
     in->log_queue = in->slave = in->strings = NULL;
@@ -1047,6 +1049,41 @@ static int pull_values(Instance *in, const char *where)
     }
     py.DecRef(r);
     in->values.stale = 0;
+    return 0;
+}
+
+/* A step without Python. After initialisation the binary asks a slave with a value array
+ * for ``_fmi_stepper()``: ``None``, or a callable ``step(t, h)`` of the slave's compiled kernel
+ * (``BackhoeSlave.compiled_step``) that takes the usual step on the array - the inputs read
+ * from it, checked, the step taken, the outputs written to it - and returns 0, or changes
+ * nothing and returns 1 for anything else (an input out of range or not finite, another step
+ * size, a step that fails), when ``do_step`` runs as before with its clamps and messages. The
+ * slave's attributes then lag the array until the next pull. A failure to ask is logged as a
+ * warning (returns -1) and leaves every step to ``do_step``. GIL held. */
+static int attach_fast(Instance *in)
+{
+    Values *v = &in->values;
+    if (v->fast != NULL)
+        py.DecRef(v->fast);
+    v->fast = NULL;
+    if (!v->valid)
+        return 0;
+    PyObject *fn = py.GetAttrString(in->slave, "_fmi_stepper");
+    if (fn == NULL) {
+        py.ErrClear();
+        return 0;
+    }
+    PyObject *r = py.CallNoArgs(fn);
+    py.DecRef(fn);
+    if (r == NULL) {
+        py_failed(in, "fmi2ExitInitializationMode: the slave's compiled step (every step "
+                      "runs do_step)", fmi2Warning);
+        return -1;
+    }
+    if (r == py.None)
+        py.DecRef(r);
+    else
+        v->fast = r;
     return 0;
 }
 
@@ -1411,6 +1448,13 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     /* the slave wrote every value into the array at the end of its initialisation */
     in->values.valid = in->values.array != NULL && in->mode == MODE_STEP;
     in->values.stale = 0;
+    if (in->values.valid) {
+        int gil = py.GILStateEnsure();
+        if (attach_fast(in) != 0 && st < fmi2Warning)
+            st = fmi2Warning;
+        st = finish(in, st);
+        py.GILStateRelease(gil);
+    }
     return st;
 }
 
@@ -1810,6 +1854,29 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     if (!in_mode(in, "fmi2DoStep", ALLOW(MODE_STEP)))
         return fmi2Error;
     int gil = py.GILStateEnsure();
+    if (in->values.fast != NULL && in->values.valid) {
+        PyObject *f[2] = {py.FloatFromDouble(currentCommunicationPoint),
+                          py.FloatFromDouble(communicationStepSize)};
+        PyObject *done = f[0] && f[1] ? py.Vectorcall(in->values.fast, f, 2, NULL) : NULL;
+        for (int k = 0; k < 2; k++)
+            if (f[k])
+                py.DecRef(f[k]);
+        long declined = done ? py.LongAsLong(done) : -1;
+        if (done)
+            py.DecRef(done);
+        if (declined == -1 && py.ErrOccurred()) {
+            fmi2Status failed = finish(in, py_failed(in, "fmi2DoStep", fmi2Error));
+            py.GILStateRelease(gil);
+            return failed;
+        }
+        if (declined == 0) { /* taken: the attributes follow the array at the next pull */
+            in->values.stale = 1;
+            in->last_successful_time = currentCommunicationPoint + communicationStepSize;
+            fmi2Status st = finish(in, fmi2OK);
+            py.GILStateRelease(gil);
+            return st;
+        }
+    }
     PyObject *a[2] = {py.FloatFromDouble(currentCommunicationPoint),
                       py.FloatFromDouble(communicationStepSize)};
     PyObject *r = call_method(in, M_STEP, "fmi2DoStep", a, 2);

@@ -1,0 +1,156 @@
+"""The FMUs' compiled step (``BackhoeSlave.compiled_step``): the step the FMU binary takes
+without entering Python must be :meth:`do_step`'s to the last bit, and decline everything else.
+
+The slaves run here in-process on their own value array (as the binary sets it up), the
+stepper beside :meth:`do_step`; ``tests/test_fmus.py`` compares whole FMI sessions through the
+binary with and without the array (``_trace``), and the last test here checks that a real host
+does take the compiled step.
+"""
+
+import gc
+import math
+
+import pytest
+from fmu_util import Fmu
+
+from fmus import DRIVE_TYPES
+from fmus.backhoe_hydraulic_power_unit import HydraulicPowerUnit
+from fmus.backhoe_valve_cylinder import BoomDrive, BucketDrive, DipperDrive, ExtenderDrive
+
+DRIVES = {c.__name__: c for c in (BoomDrive, DipperDrive, ExtenderDrive, BucketDrive)}
+#: the FMU types with a compiled step
+STEPPED = {**DRIVES, "HydraulicPowerUnit": HydraulicPowerUnit}
+H = 1e-3
+
+
+def _slave(cls, native, monkeypatch):
+    monkeypatch.setenv("BACKHOE_NATIVE", "1" if native else "0")
+    s = cls(instance_name=f"{cls.__name__}_{native}", resources=None)
+    s._fmi_buffer_layout()
+    s.setup_experiment(0.0, None, None)
+    s.enter_initialization_mode()
+    s.exit_initialization_mode()
+    assert s.model.native is native
+    return s
+
+
+def _put(s, **values):
+    for name, value in values.items():
+        s._fmi_values[s._fmi_vr[name]] = value
+
+
+def _inputs(s, k):
+    """Inputs that vary, for a drive a command that reverses, saturates and now and then
+    leaves its range (clamped), the piston moving; for the power unit load flows that step."""
+    if isinstance(s, HydraulicPowerUnit):
+        q = 2e-4 * (1.0 + math.sin(0.02 * k)) + (4e-4 if k % 150 > 120 else 0.0)
+        return {"q_boom": q, "q_dipper": 0.5 * q, "q_extender": 1e-5, "q_bucket": 0.25 * q}
+    u = 80.0 * math.sin(0.02 * k) + (60.0 if k % 97 == 50 else 0.0)
+    x = 0.5 * s._ranges["x"][1] + 0.01 * math.sin(0.01 * k)
+    return {"u": u, "p_s": 190e5 + 5e5 * math.cos(0.03 * k), "x": x,
+            "v": 0.01 * math.cos(0.01 * k)}
+
+
+@pytest.mark.parametrize("native", [True, False], ids=["compiled", "python"])
+@pytest.mark.parametrize("fmu_type", list(STEPPED))
+def test_the_stepper_takes_the_steps_of_do_step_to_the_last_bit(fmu_type, native,
+                                                                monkeypatch):
+    a = _slave(STEPPED[fmu_type], native, monkeypatch)
+    b = _slave(STEPPED[fmu_type], native, monkeypatch)
+    pump = fmu_type == "HydraulicPowerUnit"
+    step = a._fmi_stepper()
+    assert step is not None and b._fmi_stepper() is not None
+    b._stepper = None          # b: every step through do_step
+    taken = declined = 0
+    t, saved = 0.0, None
+    for k in range(600):
+        h = H if k < 400 else 0.5e-3      # a new step size: declined once, then taken
+        inputs = _inputs(a, k)
+        _put(a, **inputs)
+        _put(b, **inputs)
+        if k in (300, 350):        # the binary pulls before any other Python call
+            a._fmi_pull()
+            b._fmi_pull()
+        if k == 300:
+            saved = (a._get_fmu_state(), b._get_fmu_state(), t)
+        if k == 350:               # back to the state of k = 300 in both
+            a._set_fmu_state(saved[0])
+            b._set_fmu_state(saved[1])
+            t = saved[2]
+        if pump and k == 200:      # a new set point (tunable): do_step, then stepped again
+            for s in (a, b):
+                s._fmi_pull()
+                s.set_real([s._fmi_vr["p_cmd"]], [180e5])
+                s._fmi_values[s._fmi_vr["p_cmd"]] = 180e5
+        if step(t, h) == 0:
+            taken += 1
+        else:
+            declined += 1
+            assert a.do_step(t, h)
+        assert b.do_step(t, h)
+        assert a._fmi_values.tolist() == b._fmi_values.tolist(), k
+        t += h
+    assert taken > 550 and declined >= 2   # the first step, clamps, the new size, set point
+    a._fmi_pull()                  # the attributes follow the array
+    assert a.time == b.time
+    for name in a._outputs + a._inputs:
+        assert getattr(a, name) == getattr(b, name), name
+    assert a.model.get_state() == b.model.get_state()
+    if pump:
+        assert a.model.params.p_cmd == a._stepper.c.pcmd == 180e5
+
+
+@pytest.mark.parametrize("native", [True, False], ids=["compiled", "python"])
+@pytest.mark.parametrize("bad", [{"u": math.nan}, {"u": 100.5}, {"p_s": -1.0},
+                                 {"x": 10.0}, {"v": math.inf}, {"f_hold": math.nan},
+                                 {"h": 2e-3}], ids=lambda b: f"{next(iter(b))}_bad")
+def test_the_drive_stepper_declines_anything_but_the_usual_step_and_changes_nothing(
+        native, bad, monkeypatch):
+    s = _slave(DipperDrive, native, monkeypatch)
+    step = s._fmi_stepper()
+    assert s.do_step(0.0, H)               # the first step sets the step size
+    assert step(H, H) == 0
+    bad = dict(bad)
+    h = bad.pop("h", H)
+    _put(s, **bad)
+    before = repr((s._fmi_values.tolist(), s.model.get_state(), s._stepper.steps))  # NaN too
+    assert step(2 * H, h) == 1
+    assert repr((s._fmi_values.tolist(), s.model.get_state(), s._stepper.steps)) == before
+
+
+@pytest.mark.parametrize("bad", [{"q_dipper": math.nan}, {"q_boom": math.inf},
+                                 {"q_boom": 1e308, "q_bucket": 1e308}, {"p_cmd": 150e5}],
+                         ids=["nan", "inf", "sum_overflows", "new_set_point"])
+def test_the_pump_stepper_declines_anything_but_the_usual_step_and_changes_nothing(
+        bad, monkeypatch):
+    s = _slave(HydraulicPowerUnit, True, monkeypatch)
+    step = s._fmi_stepper()
+    assert s.do_step(0.0, H)
+    assert step(H, H) == 0
+    _put(s, **bad)
+    before = repr((s._fmi_values.tolist(), s.model.get_state(), s._stepper.steps))
+    assert step(2 * H, H) == 1
+    assert repr((s._fmi_values.tolist(), s.model.get_state(), s._stepper.steps)) == before
+
+
+def test_the_drive_stepper_is_what_a_host_steps(built, monkeypatch):
+    """Through the binary in fmpy: after the first step (do_step: it sets the step size) every
+    step of a drive is the compiled one; with every call in Python there is none."""
+    for python_values in (False, True):
+        monkeypatch.setenv("BACKHOE_FMU_PYTHON_VALUES", "1" if python_values else "0")
+        name = f"dipper_{python_values}"
+        f = Fmu(built[DRIVE_TYPES["dipper"]], name)
+        f.init()
+        for k in range(50):
+            f.set(u=20.0 * math.sin(0.1 * k))
+            f.step(k * H, H)
+        slaves = [o for o in gc.get_objects()
+                  if type(o).__name__ == "DipperDrive" and getattr(o, "instance_name", "") == name]
+        assert len(slaves) == 1
+        stepper = slaves[0]._stepper
+        if python_values:
+            assert stepper is None
+        else:
+            assert stepper is not None and stepper.steps == 49
+            assert f.get("x_v") == stepper.st.x_v != 0.0
+        f.close()
