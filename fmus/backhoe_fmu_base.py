@@ -606,9 +606,12 @@ class BackhoeSlave(Fmi2Slave):
         changing = [vr for vr in vrs if kinds[vr] in (2, 4)]
         self._fmi_inputs = _runs(table, inputs)
         self._fmi_changing = _runs(table, changing)
-        self._fmi_set_changing = tuple(
+        # after compiled steps the attributes follow the array (the outputs computed when read
+        # are computed again then: a compiled step leaves their slots as they were)
+        self._fmi_kinds = kinds
+        self._fmi_set_stepped = tuple(
             (lo, hi, _setter(table[vr] for vr in range(lo, hi)))
-            for lo, hi, _ in self._fmi_changing)
+            for lo, hi, _ in _runs(table, [vr for vr in vrs if kinds[vr] == 2]))
         self._fmi_all = _runs(table, vrs)
         self._fmi_vr = {name: vr for vr, name in table.items()}
         self._fmi_set_inputs = _setter(table[vr] for vr in inputs)
@@ -639,8 +642,8 @@ class BackhoeSlave(Fmi2Slave):
 
     def _fmi_pull(self) -> list:
         """The inputs from the binary's array into the attributes - and, after steps of the
-        compiled stepper, the outputs, locals and time; returns the inputs in the order of
-        their declaration."""
+        compiled stepper, the outputs and locals it wrote and the time; returns the inputs in
+        the order of their declaration."""
         values = self._fmi_values
         runs = self._fmi_inputs
         if len(runs) == 1:                       # the usual layout: one slice
@@ -650,7 +653,7 @@ class BackhoeSlave(Fmi2Slave):
         self._fmi_set_inputs(self.__dict__, got)
         stepper = self._stepper
         if stepper is not None and stepper.steps != self._stepper_seen:
-            for lo, hi, put in self._fmi_set_changing:
+            for lo, hi, put in self._fmi_set_stepped:
                 put(self.__dict__, values[lo:hi].tolist())
             self.time = on_grid(on_grid(stepper.t) + stepper.h)
             self._stepper_seen = stepper.steps

@@ -15,11 +15,13 @@ from fmu_util import Fmu
 
 from fmus import DRIVE_TYPES
 from fmus.backhoe_hydraulic_power_unit import HydraulicPowerUnit
+from fmus.backhoe_mechanics import BackhoeMechanics
 from fmus.backhoe_valve_cylinder import BoomDrive, BucketDrive, DipperDrive, ExtenderDrive
 
 DRIVES = {c.__name__: c for c in (BoomDrive, DipperDrive, ExtenderDrive, BucketDrive)}
 #: the FMU types with a compiled step
-STEPPED = {**DRIVES, "HydraulicPowerUnit": HydraulicPowerUnit}
+STEPPED = {**DRIVES, "HydraulicPowerUnit": HydraulicPowerUnit,
+           "BackhoeMechanics": BackhoeMechanics}
 H = 1e-3
 
 
@@ -39,9 +41,23 @@ def _put(s, **values):
         s._fmi_values[s._fmi_vr[name]] = value
 
 
+def _served(s):
+    """The values of the array the binary serves: all but those of the outputs computed
+    when read (through Python; a compiled step leaves their slots as they were)."""
+    return [v for v, kind in zip(s._fmi_values.tolist(), s._fmi_kinds, strict=True)
+            if kind != 4]
+
+
 def _inputs(s, k):
     """Inputs that vary, for a drive a command that reverses, saturates and now and then
     leaves its range (clamped), the piston moving; for the power unit load flows that step."""
+    if isinstance(s, BackhoeMechanics):    # the holding forces, a little more and less
+        start = s._start_forces = getattr(s, "_start_forces", None) or tuple(
+            getattr(s, n) for n in ("f_boom", "f_dipper", "f_extender", "f_bucket"))
+        names = ("f_boom", "f_dipper", "f_extender", "f_bucket")
+        values = {n: f * (1.0 + 0.05 * math.sin(0.01 * k + i)) for i, (n, f)
+                  in enumerate(zip(names, start, strict=True))}
+        return {**values, "f_tool_x": 100.0 * math.sin(0.03 * k), "f_tool_y": -500.0}
     if isinstance(s, HydraulicPowerUnit):
         q = 2e-4 * (1.0 + math.sin(0.02 * k)) + (4e-4 if k % 150 > 120 else 0.0)
         return {"q_boom": q, "q_dipper": 0.5 * q, "q_extender": 1e-5, "q_bucket": 0.25 * q}
@@ -82,13 +98,17 @@ def test_the_stepper_takes_the_steps_of_do_step_to_the_last_bit(fmu_type, native
                 s._fmi_pull()
                 s.set_real([s._fmi_vr["p_cmd"]], [180e5])
                 s._fmi_values[s._fmi_vr["p_cmd"]] = 180e5
+        if k % 50 == 25:           # outputs computed when read (the arm's holding forces)
+            a._fmi_pull()
+            b._fmi_pull()
+            assert a.get_real(list(a._fmi_vr.values())) == b.get_real(list(b._fmi_vr.values()))
         if step(t, h) == 0:
             taken += 1
         else:
             declined += 1
             assert a.do_step(t, h)
         assert b.do_step(t, h)
-        assert a._fmi_values.tolist() == b._fmi_values.tolist(), k
+        assert _served(a) == _served(b), k
         t += h
     assert taken > 550 and declined >= 2   # the first step, clamps, the new size, set point
     a._fmi_pull()                  # the attributes follow the array
@@ -118,12 +138,16 @@ def test_the_drive_stepper_declines_anything_but_the_usual_step_and_changes_noth
     assert repr((s._fmi_values.tolist(), s.model.get_state(), s._stepper.steps)) == before
 
 
-@pytest.mark.parametrize("bad", [{"q_dipper": math.nan}, {"q_boom": math.inf},
-                                 {"q_boom": 1e308, "q_bucket": 1e308}, {"p_cmd": 150e5}],
-                         ids=["nan", "inf", "sum_overflows", "new_set_point"])
-def test_the_pump_stepper_declines_anything_but_the_usual_step_and_changes_nothing(
-        bad, monkeypatch):
-    s = _slave(HydraulicPowerUnit, True, monkeypatch)
+@pytest.mark.parametrize("cls, bad", [
+    (HydraulicPowerUnit, {"q_dipper": math.nan}), (HydraulicPowerUnit, {"q_boom": math.inf}),
+    (HydraulicPowerUnit, {"q_boom": 1e308, "q_bucket": 1e308}),
+    (HydraulicPowerUnit, {"p_cmd": 150e5}), (BackhoeMechanics, {"f_tool_y": math.nan}),
+    (BackhoeMechanics, {"f_boom": 2e7}), (BackhoeMechanics, {"f_dipper": -math.inf})],
+    ids=["pump_nan", "pump_inf", "pump_sum_overflows", "pump_new_set_point", "arm_nan",
+         "arm_beyond_max_force", "arm_inf"])
+def test_the_pump_and_arm_steppers_decline_anything_but_the_usual_step_and_change_nothing(
+        cls, bad, monkeypatch):
+    s = _slave(cls, True, monkeypatch)
     step = s._fmi_stepper()
     assert s.do_step(0.0, H)
     assert step(H, H) == 0

@@ -107,7 +107,7 @@ def test_drive_steps_are_bit_identical(name, h_max, steps):
     stroke = a.stroke
     for d in (a, b):
         d.initialize(p_s=180e5, x=0.4 * stroke, force=2e4, u=5.0)
-    rnd = random.Random(hash(name) & 0xFFFF)
+    rnd = random.Random(f"drive {name}")   # a string seed: the same in every process
     t = 0.0
     relief = cavitation = False
     for k in range(2500):

@@ -86,7 +86,7 @@ cdef class DriveStepper:
 
     @cython.locals(st=DriveState, values='double[::1]', inputs='int[::1]', lows='double[::1]',
                    highs='double[::1]', outputs='int[::1]', i=Py_ssize_t, value=double,
-                   u=double)
+                   u=double, bad=int)
     cpdef int step(self, double t, double h) except -1
 
 
@@ -147,7 +147,7 @@ cdef class PumpStepper:
 
     @cython.locals(st=PumpState, values='double[::1]', inputs='int[::1]', lows='double[::1]',
                    highs='double[::1]', outputs='int[::1]', i=Py_ssize_t, value=double,
-                   q_load=double)
+                   q_load=double, bad=int)
     cpdef int step(self, double t, double h) except -1
 
 

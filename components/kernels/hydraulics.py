@@ -320,8 +320,14 @@ def drive_advance(c, st, u, p_s, x, v, h, t0):
         us = drive_commands(st, t0, d.hs, d.n, u)
         if us is not None:
             u = 0.0
-    (bad, vol_s, vol_t, vol_c, impulse, s0, s1, s2, p_a, p_b) = drive_step(
-        c, d, st.s0, st.s1, st.s2, st.p_a, st.p_b, u, us, p_s, x, v)
+    try:
+        (bad, vol_s, vol_t, vol_c, impulse, s0, s1, s2, p_a, p_b) = drive_step(
+            c, d, st.s0, st.s1, st.s2, st.p_a, st.p_b, u, us, p_s, x, v)
+    except (ValueError, ZeroDivisionError, OverflowError):
+        if pushed:   # the interpreted arithmetic failed: the state as before, then raise
+            st.hist_t.pop()
+            st.hist_u.pop()
+        raise
     xv = s1 if c.ix == 1 else s0
     force = p_a * c.aa - p_b * c.ab
     force_mean = impulse / h
@@ -410,9 +416,14 @@ class DriveStepper:
         u = values[inputs[0]]
         t = self.grid(t)
         st.time = t
-        if drive_advance(self.c, st, 100.0 if u > 100.0 else (-100.0 if u < -100.0 else u),
-                         values[inputs[1]], values[inputs[2]], values[inputs[3]], self.h,
-                         t) != 0:
+        try:
+            bad = drive_advance(self.c, st,
+                                100.0 if u > 100.0 else (-100.0 if u < -100.0 else u),
+                                values[inputs[1]], values[inputs[2]], values[inputs[3]],
+                                self.h, t)
+        except (ValueError, ZeroDivisionError, OverflowError):
+            return 1     # the interpreted arithmetic failed: do_step reports it
+        if bad:
             return 1
         outputs = self.outputs
         values[outputs[0]] = st.force
@@ -678,7 +689,11 @@ class PumpStepper:
         q_load = values[inputs[0]] + values[inputs[1]] + values[inputs[2]] + values[inputs[3]]
         if not math.isfinite(q_load):
             return 1
-        if pump_advance(self.c, st, q_load, self.h) != 0:
+        try:
+            bad = pump_advance(self.c, st, q_load, self.h)
+        except (ValueError, ZeroDivisionError, OverflowError):
+            return 1     # the interpreted arithmetic failed: do_step reports it
+        if bad:
             return 1
         outputs = self.outputs
         values[outputs[0]] = st.p_s

@@ -71,6 +71,7 @@ cdef class ArmWork:
     cdef public double kv2[4]
     cdef public Terms T
     cdef public Terms T2
+    cdef public int out_ok
 
 
 @cython.locals(u=double, s=double)
@@ -187,3 +188,21 @@ cpdef void outputs(ArmConstants c, ArmWork w) except *
 @cython.locals(x0=double, x1=double, x2=double, x3=double, v0=double, v1=double, v2=double,
                v3=double, _s=int, i=int, finite=int)
 cpdef int arm_step(ArmConstants c, ArmWork w, double hs, int n) except -1
+
+
+cdef class ArmStepper:
+    cdef public ArmConstants c
+    cdef public ArmWork w
+    cdef public double[::1] values
+    cdef public int[::1] inputs, outputs
+    cdef public double[::1] lows, highs
+    cdef public double max_substep, plan_h, hs
+    cdef public int n
+    cdef public double step_in, h, t
+    cdef public long steps
+
+    @cython.locals(values='double[::1]', inputs='int[::1]', lows='double[::1]',
+                   highs='double[::1]', outputs='int[::1]', i=Py_ssize_t, value=double,
+                   n=int, w=ArmWork, x0=double, x1=double, x2=double, x3=double, v0=double,
+                   v1=double, v2=double, v3=double, bad=int)
+    cpdef int step(self, double t, double h) except -1

@@ -14,6 +14,7 @@ the held forces, the outputs and the work arrays of a step).
 """
 
 import math
+from array import array
 
 
 class ArmConstants:
@@ -123,6 +124,7 @@ class ArmWork:
         self.kv2 = [0.0] * 4
         self.T = Terms()
         self.T2 = Terms()
+        self.out_ok = 0     # 1 while out holds the outputs of (x, v) (set by outputs())
 
 
 # ---------------------------------------------------------------------------- kinematics
@@ -722,8 +724,9 @@ def ros2_step(c, w, h):
 
 
 def outputs(c, w):
-    """The 16 outputs of the state ``(w.x, w.v)`` into ``w.out``."""
+    """The 16 outputs of the state ``(w.x, w.v)`` into ``w.out`` (and ``w.out_ok`` = 1)."""
     T = w.T
+    w.out_ok = 1
     out = w.out
     for i in range(4):
         out[i] = w.x[i]
@@ -780,3 +783,93 @@ def arm_step(c, w, hs, n):
             w.v[i] = 0.0 if 0.0 < w.v[i] else w.v[i]
     outputs(c, w)
     return 0
+
+
+class ArmStepper:
+    """The BackhoeMechanics FMU's step on the FMU binary's array of variable values
+    (:mod:`fmus.backhoe_mechanics`; the contract of
+    :class:`components.kernels.hydraulics.DriveStepper`).
+
+    The arm's state is ``(w.x, w.v)`` of its work record ``w``
+    (:class:`components.mechanics.Arm` keeps it there). The inputs are the four cylinder
+    forces and the tool force ``x, y``, checked against ``lows``/``highs``; the outputs the 16
+    of :func:`outputs`, which must all be finite. A step is ``n = ceil(h / max_substep)`` ROS2
+    sub-steps (:func:`arm_step`).
+    """
+
+    def __init__(self, c, w, values, inputs, lows, highs, outputs, max_substep):
+        if len(inputs) != 6 or len(lows) != 6 or len(highs) != 6 or len(outputs) != 16:
+            raise ValueError(f"ArmStepper: needs the indices and bounds of 6 inputs and the "
+                             f"indices of 16 outputs, got {len(inputs)}, {len(lows)}, "
+                             f"{len(highs)} and {len(outputs)}")
+        self.c = c
+        self.w = w
+        self.values = values
+        self.inputs = array("i", inputs)
+        self.lows = array("d", lows)
+        self.highs = array("d", highs)
+        self.outputs = array("i", outputs)
+        self.max_substep = max_substep
+        self.plan_h = 0.0
+        self.n = 1
+        self.hs = 0.0
+        self.step_in = 0.0
+        self.h = 0.0
+        self.t = 0.0
+        self.steps = 0
+
+    def step(self, t, h):
+        """Take the step from ``t`` of ``h`` on the values (0), or decline it (1)."""
+        if h != self.step_in or self.h <= 0.0:
+            return 1
+        values = self.values
+        inputs = self.inputs
+        lows = self.lows
+        highs = self.highs
+        for i in range(6):
+            value = values[inputs[i]]
+            if not (lows[i] <= value <= highs[i]):
+                return 1
+        if self.h != self.plan_h:
+            n = int(math.ceil(self.h / self.max_substep - 1e-9))
+            self.n = n if n > 1 else 1
+            self.hs = self.h / self.n
+            self.plan_h = self.h
+        w = self.w
+        x0 = w.x[0]
+        x1 = w.x[1]
+        x2 = w.x[2]
+        x3 = w.x[3]
+        v0 = w.v[0]
+        v1 = w.v[1]
+        v2 = w.v[2]
+        v3 = w.v[3]
+        for i in range(4):
+            w.f[i] = values[inputs[i]]
+        w.fx = values[inputs[4]]
+        w.fy = values[inputs[5]]
+        try:
+            bad = arm_step(self.c, w, self.hs, self.n)
+        except (ValueError, ZeroDivisionError, OverflowError):
+            bad = 1      # the interpreted arithmetic failed: do_step reports it
+        if not bad:
+            for i in range(16):
+                if not math.isfinite(w.out[i]):
+                    bad = 1
+        if bad:          # the state as before the call
+            w.x[0] = x0
+            w.x[1] = x1
+            w.x[2] = x2
+            w.x[3] = x3
+            w.v[0] = v0
+            w.v[1] = v1
+            w.v[2] = v2
+            w.v[3] = v3
+            w.out_ok = 0
+            return 1
+        outputs = self.outputs
+        for i in range(16):
+            values[outputs[i]] = w.out[i]
+        self.t = t
+        self.steps += 1
+        return 0

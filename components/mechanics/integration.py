@@ -202,11 +202,33 @@ class Arm:
         self._am = arm_model(self.params)
         self._kernel = _native.kernels("mechanics", native)
         self._c = self._am.constants(self._kernel)
+        # the state (x, v) lives in the kernel's work record, which an ArmStepper (the
+        # mechanics FMU's step without Python) steps as well
         self._w = self._kernel.ArmWork()
-        self._x = check_strokes(self.DEFAULT_X0 if x0 is None else x0, self.params,
-                                "initial stroke")
-        self._v = (0.0,) * 4 if v0 is None else _check_vec(v0, 4, "initial velocity", "m/s")
-        self._out = None     # outputs() of the present state, once computed
+        self._put(check_strokes(self.DEFAULT_X0 if x0 is None else x0, self.params,
+                                "initial stroke"),
+                  (0.0,) * 4 if v0 is None else _check_vec(v0, 4, "initial velocity", "m/s"))
+
+    def _put(self, x, v) -> None:
+        w = self._w
+        w.x = list(x)
+        w.v = list(v)
+        w.out_ok = 0
+
+    @property
+    def _x(self) -> tuple[float, ...]:
+        return tuple(self._w.x)
+
+    @property
+    def _v(self) -> tuple[float, ...]:
+        return tuple(self._w.v)
+
+    @property
+    def work(self):
+        """The kernel's work record (:class:`~components.kernels.mechanics.ArmWork`) that
+        holds the arm's state ``(x, v)``, shared with an
+        :class:`~components.kernels.mechanics.ArmStepper`."""
+        return self._w
 
     # ------------------------------------------------------------------ state
     @property
@@ -226,9 +248,7 @@ class Arm:
     def set_state(self, state) -> None:
         """Restore a state from :meth:`get_state` (8 numbers); checked."""
         s = _check_vec(state, 8, "arm state", "m or m/s")
-        self._x = check_strokes(s[:4], self.params, "stroke")
-        self._v = s[4:]
-        self._out = None
+        self._put(check_strokes(s[:4], self.params, "stroke"), s[4:])
 
     @property
     def native(self) -> bool:
@@ -247,10 +267,8 @@ class Arm:
         return self._c
 
     def _load(self, f=(0.0, 0.0, 0.0, 0.0), ft=(0.0, 0.0)):
-        """The work record with the present state and the forces ``f``, ``ft``."""
+        """The work record (with the present state) and the forces ``f``, ``ft``."""
         w = self._w
-        w.x = list(self._x)
-        w.v = list(self._v)
         w.f = list(f)
         w.fx = ft[0]
         w.fy = ft[1]
@@ -276,11 +294,10 @@ class Arm:
         ``(x0..x3 [m], v0..v3 [m/s], theta1 [rad], theta2 [rad], d3 [m], theta4 [rad],
         tool_x [m], tool_y [m], tool_vx [m/s], tool_vy [m/s])``.
         """
-        if self._out is None:
-            w = self._load()
+        w = self._w
+        if not w.out_ok:
             self._kernel.outputs(self._c, w)
-            self._out = tuple(w.out)
-        return self._out
+        return tuple(w.out)
 
     def holding_forces(self, f_tool=(0.0, 0.0)) -> tuple[float, float, float, float]:
         """Cylinder forces (N) that hold the arm at rest here, see :func:`holding_forces`."""
@@ -322,15 +339,14 @@ class Arm:
         """
         n = max(1, math.ceil(h / self._am.max_substep - 1e-9))
         w = self._load(f, ft)
+        before = self._x + self._v
         try:
             bad = self._kernel.arm_step(self._c, w, h / n, n)
         except KERNEL_FAILURES as exc:
-            raise FloatingPointError(f"arm step failed ({exc}) from {self._x + self._v} with "
+            self._put(before[:4], before[4:])   # the interpreted sub-steps stopped midway
+            raise FloatingPointError(f"arm step failed ({exc}) from {before} with "
                                      f"forces {f}, {ft}") from None
         if bad:
             raise FloatingPointError(f"arm step produced a non-finite state "
-                                     f"{tuple(w.xn) + tuple(w.vn)} from {self._x + self._v} "
+                                     f"{tuple(w.xn) + tuple(w.vn)} from {before} "
                                      f"with forces {f}, {ft}")
-        self._out = out = tuple(w.out)
-        self._x = out[0:4]
-        self._v = out[4:8]
