@@ -49,7 +49,7 @@ HERE = Path(__file__).resolve().parent
 SOURCES = HERE / "kernels"
 BUNDLED = SOURCES / "compiled"
 #: the kernel modules of :mod:`components.kernels`, each a ``.py`` with its ``.pxd``
-KERNELS = ("hydraulics", "mechanics")
+KERNELS = ("hydraulics", "mechanics", "control")
 ENV = "BACKHOE_NATIVE"
 #: the stable ABI the compiled modules are built for (memoryviews need 3.11's buffer API)
 LIMITED_API = (3, 11)

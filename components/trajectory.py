@@ -21,13 +21,13 @@ Example
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from . import native as _native
 from .errors import InputRangeError, ParameterError
 from .parameters.control import PROFILE_DESIGNS, ProfileDesign
 
@@ -152,7 +152,8 @@ class Trajectory:
         Start and end time of the table, s. Outside it the end points are held.
     """
 
-    def __init__(self, profile: str | ProfileDesign | Sequence[Stage]) -> None:
+    def __init__(self, profile: str | ProfileDesign | Sequence[Stage], *,
+                 native: bool | None = None) -> None:
         if isinstance(profile, str):
             try:
                 design = PROFILE_DESIGNS[profile]
@@ -175,8 +176,21 @@ class Trajectory:
         self._t0 = np.array([s.t0 for s in stages])
         self._coef = np.array([s.coefficients() for s in stages])  # (n_stages, 6)
         self._t_len = np.array([s.t1 - s.t0 for s in stages])
-        self._t0_list = [s.t0 for s in stages]
-        self._coef_list = [s.coefficients() for s in stages]
+        self._kernel = _native.kernels("control", native)
+        self._table = self._kernel.ProfileTable(
+            [s.t0 for s in stages], [c for s in stages for c in s.coefficients()],
+            self.t_start, self.duration, stages[0].x0, stages[-1].x1)
+
+    @property
+    def kernel(self):
+        """The kernel module the scalar evaluation runs (:mod:`components.kernels.control`,
+        in the Python or the compiled form)."""
+        return self._kernel
+
+    @property
+    def table(self):
+        """The profile as the kernel's :class:`~components.kernels.control.ProfileTable`."""
+        return self._table
 
     def stage_table(self) -> list[dict[str, float]]:
         """The stage table as a list of plain dicts (t0, t1, x0, v0, a0, x1, v1, a1)."""
@@ -225,21 +239,10 @@ class Trajectory:
         return x, v, a, j
 
     def _evaluate_scalar(self, t: float) -> tuple[float, float, float, float]:
-        """Pure-Python path of :meth:`evaluate` for one time (called once per 1 ms step)."""
+        """:meth:`evaluate` for one time (:func:`components.kernels.control.profile_at`)."""
         if not math.isfinite(t):
             raise InputRangeError(f"Trajectory.evaluate: t = {t!r} s must be finite")
-        if t < self.t_start:
-            return self.stages[0].x0, 0.0, 0.0, 0.0
-        if t >= self.duration:
-            return self.stages[-1].x1, 0.0, 0.0, 0.0
-        i = bisect.bisect_right(self._t0_list, t) - 1
-        c0, c1, c2, c3, c4, c5 = self._coef_list[i]
-        tau = t - self._t0_list[i]
-        x = c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5))))
-        v = c1 + tau * (2 * c2 + tau * (3 * c3 + tau * (4 * c4 + tau * 5 * c5)))
-        a = 2 * c2 + tau * (6 * c3 + tau * (12 * c4 + tau * 20 * c5))
-        j = 6 * c3 + tau * (24 * c4 + tau * 60 * c5)
-        return x, v, a, j
+        return self._kernel.profile_at(self._table, t)
 
 
 def _check_table(stages: tuple[Stage, ...]) -> None:

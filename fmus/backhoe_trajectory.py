@@ -14,7 +14,7 @@ from components.experiments import DEFAULT
 from components.parameters.control import PROFILE_DESIGNS
 from components.trajectory import Trajectory as Profile
 
-from .backhoe_fmu_base import BackhoeSlave, choice
+from .backhoe_fmu_base import BackhoeSlave, choice, on_grid
 
 
 class Trajectory(BackhoeSlave):
@@ -45,6 +45,14 @@ class Trajectory(BackhoeSlave):
 
     def step(self, t: float, h: float) -> None:
         self._publish(t + h)
+
+    def compiled_step(self):
+        """The profile at the end of each step on the binary's array
+        (:class:`components.kernels.control.ProfileStepper`)."""
+        vr = self._fmi_vr
+        return self.model.kernel.ProfileStepper(
+            self.model.table, self._fmi_values,
+            [vr[n] for n in ("x_ref", "v_ref", "a_ref", "j_ref")], on_grid)
 
     def _publish(self, t: float) -> None:
         self.x_ref, self.v_ref, self.a_ref, self.j_ref = self.model.evaluate(t)

@@ -13,15 +13,17 @@ import math
 import pytest
 from fmu_util import Fmu
 
+from components.native import is_compiled as native_form
 from fmus import DRIVE_TYPES
 from fmus.backhoe_hydraulic_power_unit import HydraulicPowerUnit
 from fmus.backhoe_mechanics import BackhoeMechanics
+from fmus.backhoe_trajectory import Trajectory
 from fmus.backhoe_valve_cylinder import BoomDrive, BucketDrive, DipperDrive, ExtenderDrive
 
 DRIVES = {c.__name__: c for c in (BoomDrive, DipperDrive, ExtenderDrive, BucketDrive)}
 #: the FMU types with a compiled step
 STEPPED = {**DRIVES, "HydraulicPowerUnit": HydraulicPowerUnit,
-           "BackhoeMechanics": BackhoeMechanics}
+           "BackhoeMechanics": BackhoeMechanics, "Trajectory": Trajectory}
 H = 1e-3
 
 
@@ -32,7 +34,7 @@ def _slave(cls, native, monkeypatch):
     s.setup_experiment(0.0, None, None)
     s.enter_initialization_mode()
     s.exit_initialization_mode()
-    assert s.model.native is native
+    assert getattr(s.model, "native", native_form(s.model.kernel)) is native
     return s
 
 
@@ -51,6 +53,8 @@ def _served(s):
 def _inputs(s, k):
     """Inputs that vary, for a drive a command that reverses, saturates and now and then
     leaves its range (clamped), the piston moving; for the power unit load flows that step."""
+    if isinstance(s, Trajectory):          # no inputs
+        return {}
     if isinstance(s, BackhoeMechanics):    # the holding forces, a little more and less
         start = s._start_forces = getattr(s, "_start_forces", None) or tuple(
             getattr(s, n) for n in ("f_boom", "f_dipper", "f_extender", "f_bucket"))
@@ -115,7 +119,7 @@ def test_the_stepper_takes_the_steps_of_do_step_to_the_last_bit(fmu_type, native
     assert a.time == b.time
     for name in a._outputs + a._inputs:
         assert getattr(a, name) == getattr(b, name), name
-    assert a.model.get_state() == b.model.get_state()
+    assert a.model_state() == b.model_state()
     if pump:
         assert a.model.params.p_cmd == a._stepper.c.pcmd == 180e5
 

@@ -52,7 +52,7 @@ def test_the_kernels_compile_without_warnings(tmp_path):
         # the compiled module's public names are the Python form's (the C-only helpers are not
         # public), with the same kinds
         public = {n for n in dir(module) if not n.startswith("_") and n != "math"}
-        assert len(public) > 10 and public <= set(dir(PY[name]))
+        assert len(public) >= 3 and public <= set(dir(PY[name]))
         for n in public:
             assert isinstance(getattr(module, n), type) == isinstance(getattr(PY[name], n), type)
 
@@ -261,6 +261,25 @@ def test_power_unit_steps_are_bit_identical():
 
 
 # ---------------------------------------------------------------------- whole runs
+@needs_kernels
+@pytest.mark.parametrize("profile", ["acceleration", "progressive"])
+def test_reference_profiles_are_bit_identical(profile):
+    """The profile kernel, compiled and interpreted, against the stage table's own
+    quintics (eq. 5.1, evaluated with numpy over the stages) at 50 001 times before, across
+    (every stage boundary among them) and after the profile."""
+    from components.trajectory import Trajectory
+
+    a = Trajectory(profile, native=False)
+    b = Trajectory(profile, native=True)
+    assert native.is_compiled(b.kernel) and not native.is_compiled(a.kernel)
+    ts = np.concatenate([np.linspace(-1.0, a.duration + 1.0, 50001),
+                         [s.t0 for s in a.stages] + [a.duration]])
+    vectorised = np.array(a.evaluate(ts)).T
+    for t, expect in zip(ts.tolist(), vectorised, strict=True):
+        assert a.evaluate(t) == b.evaluate(t)
+        assert np.allclose(a.evaluate(t), expect, rtol=1e-12, atol=1e-12), t
+
+
 @needs_kernels
 def test_reference_runs_are_bit_identical():
     from cosim.reference import ReferenceSimulation
