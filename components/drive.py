@@ -64,6 +64,7 @@ import numpy as np
 from . import native as _native
 from .errors import InputRangeError, finite
 from .fluid import BulkModulus, fluid_constants
+from .kernels import state_field
 from .parameters.hydraulics import DriveParams, drive_params
 from .valve import OrificeModel, discretise, opening, spool_state_space
 
@@ -145,19 +146,15 @@ class ValveCylinder:
 
     # the state and outputs live in the kernel's DriveState, which a DriveStepper (the drive
     # FMU's step without Python) steps as well
-    p_a = property(lambda self: self._st.p_a, lambda self, p: setattr(self._st, "p_a", p),
-                   doc="piston-side chamber pressure (Pa)")
-    p_b = property(lambda self: self._st.p_b, lambda self, p: setattr(self._st, "p_b", p),
-                   doc="rod-side chamber pressure (Pa)")
-    time = property(lambda self: self._st.time, doc="the drive's clock (s)")
-    force = property(lambda self: self._st.force, doc="``p_a A_A - p_b A_B`` (N)")
-    force_mean = property(lambda self: self._st.force_mean,
-                          doc="mean force over the last step (N)")
-    q_s = property(lambda self: self._st.q_s, doc="mean supply flow of the last step (m^3/s)")
-    q_t = property(lambda self: self._st.q_t, doc="mean tank flow of the last step (m^3/s)")
-    x_v = property(lambda self: self._st.x_v, doc="spool position (%), clipped to +-100")
-    compressed_volume_change = property(
-        lambda self: self._st.vol_c, doc="volume compressed in the last step (m^3)")
+    p_a = state_field("p_a", "piston-side chamber pressure (Pa)", settable=True)
+    p_b = state_field("p_b", "rod-side chamber pressure (Pa)", settable=True)
+    time = state_field("time", "the drive's clock (s)")
+    force = state_field("force", "``p_a A_A - p_b A_B`` (N)")
+    force_mean = state_field("force_mean", "mean force over the last step (N)")
+    q_s = state_field("q_s", "mean supply flow of the last step (m^3/s)")
+    q_t = state_field("q_t", "mean tank flow of the last step (m^3/s)")
+    x_v = state_field("x_v", "spool position (%), clipped to +-100")
+    compressed_volume_change = state_field("vol_c", "volume compressed in the last step (m^3)")
 
     @property
     def spool(self) -> list[float]:

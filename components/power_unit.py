@@ -33,6 +33,7 @@ import numpy as np
 from . import native as _native
 from .errors import InputRangeError
 from .fluid import BulkModulus, fluid_constants
+from .kernels import state_field
 from .parameters.hydraulics import PowerUnitParams
 from .valve import discretise
 
@@ -95,18 +96,13 @@ class PowerUnit:
 
     # the state and outputs live in the kernel's PumpState, which a PumpStepper (the power
     # unit FMU's step without Python) steps as well
-    @staticmethod
-    def _field(name: str, doc: str, settable: bool = True):
-        return property(lambda self: getattr(self._st, name),
-                        (lambda self, v: setattr(self._st, name, v)) if settable else None,
-                        doc=doc)
-
-    p_s = _field("p_s", "supply pressure (Pa)")
-    alpha = _field("alpha", "swash-plate angle, relative (the state, not clipped)")
-    alpha_dot = _field("alpha_dot", "its rate (1/s)")
-    z = _field("z", "the compensator's integral")
-    q_pump = _field("q_pump", "mean pump flow over the last step (m^3/s)", False)
-    swash = _field("swash", "swash-plate angle clipped to 0..1", False)
+    p_s = state_field("p_s", "supply pressure (Pa)", settable=True)
+    alpha = state_field("alpha", "swash-plate angle, relative (the state, not clipped)",
+                        settable=True)
+    alpha_dot = state_field("alpha_dot", "its rate (1/s)", settable=True)
+    z = state_field("z", "the compensator's integral", settable=True)
+    q_pump = state_field("q_pump", "mean pump flow over the last step (m^3/s)")
+    swash = state_field("swash", "swash-plate angle clipped to 0..1")
 
     @property
     def state_record(self):

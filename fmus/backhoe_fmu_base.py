@@ -625,6 +625,19 @@ class BackhoeSlave(Fmi2Slave):
         self._fmi_push(everything=True)
         return array, ctypes.addressof(array), n, kinds, lows, highs
 
+    def stepper_indices(self, inputs, outputs):
+        """For :meth:`compiled_step`: ``(input indices, lows, highs, output indices)`` in the
+        binary's array for the variables ``inputs`` (in the stepper's order; the bounds of the
+        step's input check) and ``outputs``, or ``None`` unless ``inputs`` are exactly this
+        FMU's inputs."""
+        if sorted(inputs) != sorted(self._inputs):
+            return None
+        vr = self._fmi_vr
+        bounds = {n: (lo, hi) for n, lo, hi in zip(self._inputs, self._lows, self._highs,
+                                                     strict=True)}
+        return ([vr[n] for n in inputs], [bounds[n][0] for n in inputs],
+                [bounds[n][1] for n in inputs], [vr[n] for n in outputs])
+
     def _fmi_stepper(self):
         """For the binary, after initialisation: the ``step(t, h)`` it calls in
         ``fmi2DoStep`` before :meth:`do_step` (which runs when it returns 1), or ``None``.

@@ -85,16 +85,12 @@ class HydraulicPowerUnit(BackhoeSlave):
     def compiled_step(self):
         """The unit's step on the binary's array
         (:class:`components.kernels.hydraulics.PumpStepper`)."""
-        if sorted(_LOADS) != sorted(self._inputs):
+        where = self.stepper_indices(_LOADS, ("p_s", "q_pump", "swash"))
+        if where is None:
             return None
         m = self.model
-        vr = self._fmi_vr
-        lows = dict(zip(self._inputs, self._lows, strict=True))
-        highs = dict(zip(self._inputs, self._highs, strict=True))
-        return m.kernel.PumpStepper(
-            m.constants, m.state_record, self._fmi_values, [vr[n] for n in _LOADS],
-            [lows[n] for n in _LOADS], [highs[n] for n in _LOADS],
-            [vr[n] for n in ("p_s", "q_pump", "swash")], vr["p_cmd"])
+        return m.kernel.PumpStepper(m.constants, m.state_record, self._fmi_values, *where,
+                                    self._fmi_vr["p_cmd"])
 
     def _publish(self) -> None:
         m = self.model

@@ -133,17 +133,13 @@ class BackhoeMechanics(BackhoeSlave):
         """The arm's step on the binary's array
         (:class:`components.kernels.mechanics.ArmStepper`); ``f_hold_*`` stay computed when
         read."""
-        inputs = ("f_boom", "f_dipper", "f_extender", "f_bucket", *_TOOL_F)
-        if sorted(inputs) != sorted(self._inputs):
+        where = self.stepper_indices(("f_boom", "f_dipper", "f_extender", "f_bucket", *_TOOL_F),
+                                     _STATE_OUT)
+        if where is None:
             return None
         m = self.model
-        vr = self._fmi_vr
-        lows = dict(zip(self._inputs, self._lows, strict=True))
-        highs = dict(zip(self._inputs, self._highs, strict=True))
-        return m.kernel.ArmStepper(
-            m.constants, m.work, self._fmi_values, [vr[n] for n in inputs],
-            [lows[n] for n in inputs], [highs[n] for n in inputs],
-            [vr[n] for n in _STATE_OUT], m.params.integration.max_substep)
+        return m.kernel.ArmStepper(m.constants, m.work, self._fmi_values, *where,
+                                   m.params.integration.max_substep)
 
     def _publish(self) -> None:
         (self.x_boom, self.x_dipper, self.x_extender, self.x_bucket,

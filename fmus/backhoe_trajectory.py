@@ -49,10 +49,11 @@ class Trajectory(BackhoeSlave):
     def compiled_step(self):
         """The profile at the end of each step on the binary's array
         (:class:`components.kernels.control.ProfileStepper`)."""
-        vr = self._fmi_vr
-        return self.model.kernel.ProfileStepper(
-            self.model.table, self._fmi_values,
-            [vr[n] for n in ("x_ref", "v_ref", "a_ref", "j_ref")], on_grid)
+        where = self.stepper_indices((), ("x_ref", "v_ref", "a_ref", "j_ref"))
+        if where is None:
+            return None
+        return self.model.kernel.ProfileStepper(self.model.table, self._fmi_values, where[3],
+                                                on_grid)
 
     def _publish(self, t: float) -> None:
         self.x_ref, self.v_ref, self.a_ref, self.j_ref = self.model.evaluate(t)

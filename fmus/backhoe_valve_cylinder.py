@@ -125,17 +125,13 @@ class ValveCylinder(BackhoeSlave):
         """The drive's step on the binary's array
         (:class:`components.kernels.hydraulics.DriveStepper`): the inputs ``u, p_s, x, v``
         and ``f_hold`` (checked only), the six outputs."""
-        m = self.model
-        vr = self._fmi_vr
-        lows = dict(zip(self._inputs, self._lows, strict=True))
-        highs = dict(zip(self._inputs, self._highs, strict=True))
-        inputs = ("u", "p_s", "x", "v", "f_hold")
-        if sorted(inputs) != sorted(self._inputs):
+        where = self.stepper_indices(("u", "p_s", "x", "v", "f_hold"),
+                                     ("f", "f_mean", "p_a", "p_b", "q_s", "x_v"))
+        if where is None:
             return None
-        return m.kernel.DriveStepper(
-            m.constants, m.state_record, self._fmi_values, [vr[n] for n in inputs],
-            [lows[n] for n in inputs], [highs[n] for n in inputs],
-            [vr[n] for n in ("f", "f_mean", "p_a", "p_b", "q_s", "x_v")], on_grid)
+        m = self.model
+        return m.kernel.DriveStepper(m.constants, m.state_record, self._fmi_values, *where,
+                                     on_grid)
 
     def model_state(self):
         return None if self.model is None else self.model.get_state()

@@ -22,3 +22,15 @@ the FMUs' compiled steps (``DriveStepper``, ``PumpStepper``: the usual FMU step 
 binary's value array, with the FMU's input checks) advance alike. Passing a record of another
 kind is an error that names it (the compiled kernels check the type of every record).
 """
+
+
+def state_field(name: str, doc: str, settable: bool = False) -> property:
+    """A component's property that reads (and, ``settable``, writes) the field ``name`` of its
+    kernel state record ``self._st`` (``DriveState``, ``PumpState``)."""
+    def get(self):
+        return getattr(self._st, name)
+
+    def put(self, value):
+        setattr(self._st, name, value)
+
+    return property(get, put if settable else None, doc=doc)

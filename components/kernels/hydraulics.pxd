@@ -73,6 +73,11 @@ cpdef int drive_advance(DriveConstants c, DriveState st, double u, double p_s, d
                         double v, double h, double t0) except -1
 
 
+@cython.locals(i=Py_ssize_t, value=double)
+cdef bint inputs_in_range(double[::1] values, int[::1] inputs, double[::1] lows,
+                          double[::1] highs, Py_ssize_t n) except -1
+
+
 cdef class DriveStepper:
     cdef public DriveConstants c
     cdef public DriveState st
@@ -84,9 +89,8 @@ cdef class DriveStepper:
     cdef public double step_in, h, t
     cdef public long steps
 
-    @cython.locals(st=DriveState, values='double[::1]', inputs='int[::1]', lows='double[::1]',
-                   highs='double[::1]', outputs='int[::1]', i=Py_ssize_t, value=double,
-                   u=double, bad=int)
+    @cython.locals(st=DriveState, values='double[::1]', inputs='int[::1]',
+                   outputs='int[::1]', u=double, bad=int)
     cpdef int step(self, double t, double h) except -1
 
 
@@ -145,9 +149,8 @@ cdef class PumpStepper:
     cdef public double step_in, h, t
     cdef public long steps
 
-    @cython.locals(st=PumpState, values='double[::1]', inputs='int[::1]', lows='double[::1]',
-                   highs='double[::1]', outputs='int[::1]', i=Py_ssize_t, value=double,
-                   q_load=double, bad=int)
+    @cython.locals(st=PumpState, values='double[::1]', inputs='int[::1]',
+                   outputs='int[::1]', q_load=double, bad=int)
     cpdef int step(self, double t, double h) except -1
 
 

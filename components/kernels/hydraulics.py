@@ -362,6 +362,16 @@ def drive_advance(c, st, u, p_s, x, v, h, t0):
     return 0
 
 
+def inputs_in_range(values, inputs, lows, highs, n):
+    """Whether each of the ``n`` inputs ``values[inputs[i]]`` lies in ``[lows[i], highs[i]]``
+    (finite bounds: NaN and infinities are out): a stepper's check of an FMU's inputs."""
+    for i in range(n):
+        value = values[inputs[i]]
+        if not (lows[i] <= value <= highs[i]):
+            return False
+    return True
+
+
 class DriveStepper:
     """A drive FMU's step on the FMU binary's array of variable values
     (:mod:`fmus.backhoe_valve_cylinder`, ``docs/architecture.md``: a step without Python).
@@ -407,12 +417,8 @@ class DriveStepper:
             return 1
         values = self.values
         inputs = self.inputs
-        lows = self.lows
-        highs = self.highs
-        for i in range(self.n_in):
-            value = values[inputs[i]]
-            if not (lows[i] <= value <= highs[i]):
-                return 1
+        if not inputs_in_range(values, inputs, self.lows, self.highs, self.n_in):
+            return 1
         u = values[inputs[0]]
         t = self.grid(t)
         st.time = t
@@ -678,12 +684,8 @@ class PumpStepper:
             return 1
         values = self.values
         inputs = self.inputs
-        lows = self.lows
-        highs = self.highs
-        for i in range(4):
-            value = values[inputs[i]]
-            if not (lows[i] <= value <= highs[i]):
-                return 1
+        if not inputs_in_range(values, inputs, self.lows, self.highs, 4):
+            return 1
         if values[self.i_pcmd] != self.c.pcmd:
             return 1
         q_load = values[inputs[0]] + values[inputs[1]] + values[inputs[2]] + values[inputs[3]]
