@@ -33,13 +33,24 @@ State for FMU rollback is plain data (dicts of floats, ints and lists):
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from . import native as _native
 from .errors import InputRangeError, ParameterError, finite
+from .kernels.control import (
+    LAW_P,
+    LAW_SMC,
+    LAW_VFF_PI_HP,
+    ON_DDE,
+    ON_DE,
+    ON_E,
+    deadband_compensate,
+    quantise,
+    saturate,
+)
 from .parameters.control import CommonControlParams, PParams, SmcParams, VffPiHpParams
 from .parameters.names import CYLINDERS
 
@@ -51,28 +62,7 @@ BOOM, DIPPER, EXTENDER, BUCKET = 0, 1, 2, 3
 #: below the filter's resolution ``position_resolution / n_filter`` (1.25e-5 m).
 SIGN_TOLERANCE = 1e-12
 
-
-def quantise(x: float, resolution: float) -> float:
-    """Position as read by a sensor of ``resolution`` (m): rounded to the nearest count."""
-    return resolution * math.floor(x / resolution + 0.5)
-
-
-def saturate(u: float, u_max: float) -> float:
-    """Clamp a command to ``[-u_max, u_max]`` (%)."""
-    return -u_max if u < -u_max else (u_max if u > u_max else u)
-
-
-def deadband_compensate(u: float, band: float) -> float:
-    """4WRKE dead-band compensation of eq. B.9: ``u + band sgn(u)``; exactly 0 stays 0 (%)."""
-    if u > 0.0:
-        return u + band
-    if u < 0.0:
-        return u - band
-    return 0.0
-
-
-def _sign(x: float, tol: float = 0.0) -> float:
-    return 1.0 if x > tol else (-1.0 if x < -tol else 0.0)
+_LAMBDA_ON = {"e": ON_E, "de": ON_DE, "dde": ON_DDE}
 
 
 def _finite(name: str, value: Any, unit: str) -> float:
@@ -100,18 +90,25 @@ class Controller:
     x_hold : sequence of 4 floats, optional
         Strokes (m) at which boom, extender and bucket are held (the dipper entry is ignored).
         By default :meth:`reset` latches the quantised initial strokes, as the PLC would.
+    native : bool, optional
+        Sample with the compiled kernel (:mod:`components.native`, the same numbers to the
+        last bit); by default when it is available.
 
     Notes
     -----
     Holding law for boom, extender and bucket: ``u_i = kp_hold (x_hold_i - x_q,i)``; the boom
     command is dead-band compensated (eq. B.9); all commands are saturated to ``+-u_max``.
+    A sample is :func:`components.kernels.control.control_sample`, on the controller's state
+    in the kernel's record (:class:`~components.kernels.control.ControlState`), which the
+    Controller FMU's compiled step advances alike.
     """
 
     law = ""
+    law_code = -1
     params_type: type = CommonControlParams
 
     def __init__(self, params: CommonControlParams | None = None,
-                 x_hold: Sequence[float] | None = None) -> None:
+                 x_hold: Sequence[float] | None = None, *, native: bool | None = None) -> None:
         if params is None:
             params = self.params_type()
         if not isinstance(params, self.params_type):
@@ -119,9 +116,49 @@ class Controller:
                                  f"got {type(params).__name__}")
         self.params = params
         self._x_hold_given = None if x_hold is None else _four("x_hold", x_hold)
-        self._x_hold: list[float] | None = None
-        self._k = 0
+        self._kernel = _native.kernels("control", native)
+        self._const = self.constants_for(self._kernel)
+        self._st = self._kernel.ControlState(self._const.n)
         self.reset()
+
+    # ------------------------------------------------------------------ kernel records
+    @property
+    def kernel(self):
+        """The kernel module this controller samples with
+        (:mod:`components.kernels.control`, compiled or not)."""
+        return self._kernel
+
+    @property
+    def constants(self):
+        """The controller's :class:`~components.kernels.control.ControlConstants`."""
+        return self._const
+
+    @property
+    def state_record(self):
+        """The kernel's record of the controller's state
+        (:class:`~components.kernels.control.ControlState`), shared with a
+        :class:`~components.kernels.control.ControllerStepper`."""
+        return self._st
+
+    def constants_for(self, kernel):
+        """The controller's :class:`~components.kernels.control.ControlConstants`, a record of
+        the kernel module ``kernel``: the only place they are made (a law's gains that another
+        law has are 0 there)."""
+        par = self.params
+        g = par.__dict__
+        return kernel.ControlConstants(
+            self.law_code, par.sample_time, par.position_resolution, par.u_max,
+            par.deadband_boom, par.kp_hold, par.area_ratio_dipper, g.get("kp", 0.0),
+            g.get("ki", 0.0), g.get("khp", 0.0), g.get("tau_hp", 1.0), g.get("kffp", 0.0),
+            g.get("kffn", 0.0), g.get("alpha", 0.0), g.get("lam", 0.0), g.get("k", 1.0),
+            int(g.get("n_filter", 1)), _LAMBDA_ON[g.get("lambda_on", "e")],
+            g.get("filter", "signs") == "law")
+
+    @property
+    def commands(self) -> list[float]:
+        """The four commands of the last sample (%; zeros before the first)."""
+        u = self._st.u
+        return [u[0], u[1], u[2], u[3]]
 
     # ------------------------------------------------------------------ public surface
     def reset(self, x_init: Sequence[float] | None = None) -> None:
@@ -133,15 +170,14 @@ class Controller:
             Initial strokes (m). Hold targets are the given ``x_hold`` or else these,
             quantised. Without either, the first :meth:`step` latches its measured strokes.
         """
-        self._k = 0
         if self._x_hold_given is not None:
-            self._x_hold = list(self._x_hold_given)
+            hold = list(self._x_hold_given)
         elif x_init is not None:
             res = self.params.position_resolution
-            self._x_hold = [quantise(x, res) for x in _four("x_init", x_init)]
+            hold = [quantise(x, res) for x in _four("x_init", x_init)]
         else:
-            self._x_hold = None
-        self._reset_law()
+            hold = None
+        self.set_state({**self._cleared(), "x_hold": hold})
 
     def step(self, x_ref: float, v_ref: float, x_meas: Sequence[float], p_a_dipper: float,
              p_b_dipper: float, p_s: float) -> np.ndarray:
@@ -176,23 +212,26 @@ class Controller:
         p_a = _finite("p_a_dipper", p_a_dipper, "Pa")
         p_b = _finite("p_b_dipper", p_b_dipper, "Pa")
         _finite("p_s", p_s, "Pa")
-        return np.array(self._step(x_ref, v_ref, xs, p_a, p_b))
+        return np.array(self.step_unchecked(x_ref, v_ref, xs, p_a, p_b))
 
     def step_unchecked(self, x_ref: float, v_ref: float, xs: list[float], p_a_dipper: float,
                        p_b_dipper: float) -> list[float]:
         """:meth:`step` for callers that have checked the inputs (plain floats; a list back)."""
-        return self._step(x_ref, v_ref, xs, p_a_dipper, p_b_dipper)
+        self._kernel.control_sample(self._const, self._st, x_ref, v_ref, xs[0], xs[1], xs[2],
+                                    xs[3], p_a_dipper, p_b_dipper, SIGN_TOLERANCE)
+        return self.commands
 
     def get_state(self) -> dict[str, Any]:
         """The controller's state as plain data (for FMU get/set state and rollback)."""
-        state = {"law": self.law, "k": self._k,
-                 "x_hold": None if self._x_hold is None else list(self._x_hold)}
-        state.update(self._law_state())
+        st = self._st
+        state = {"law": self.law, "k": st.count,
+                 "x_hold": list(st.x_hold) if st.held else None}
+        state.update(self._law_state(st))
         return state
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore a state returned by :meth:`get_state` (of a controller of the same law)."""
-        expected = set(self.get_state())
+        expected = set(self._cleared())
         got = set(state)
         if got != expected:
             raise ParameterError(f"{type(self).__name__}.set_state: keys {sorted(got)} differ "
@@ -200,48 +239,40 @@ class Controller:
         if state["law"] != self.law:
             raise ParameterError(f"{type(self).__name__}.set_state: state of law "
                                  f"{state['law']!r}, this is {self.law!r}")
-        self._k = int(state["k"])
-        self._x_hold = None if state["x_hold"] is None else [float(v) for v in state["x_hold"]]
-        self._set_law_state(state)
-
-    # ------------------------------------------------------------------ kernel
-    def _step(self, x_ref: float, v_ref: float, xs: list[float], p_a: float,
-              p_b: float) -> list[float]:
-        par = self.params
-        res, u_max = par.position_resolution, par.u_max
-        xq = [quantise(x, res) for x in xs]
-        if self._x_hold is None:
-            self._x_hold = list(xq)
-        u = [saturate(par.kp_hold * (self._x_hold[i] - xq[i]), u_max) for i in range(4)]
-        u[BOOM] = saturate(deadband_compensate(par.kp_hold * (self._x_hold[BOOM] - xq[BOOM]),
-                                               par.deadband_boom), u_max)
-        p_l = p_a - par.area_ratio_dipper * p_b
-        u[DIPPER] = saturate(self._dipper(x_ref, v_ref, xq[DIPPER], p_l), u_max)
-        self._k += 1
-        return u
+        law = self._checked_law_state(state)
+        st = self._st
+        st.count = int(state["k"])
+        st.held = state["x_hold"] is not None
+        for i, x in enumerate(state["x_hold"] or [0.0] * 4):
+            st.x_hold[i] = float(x)
+        for name, value in law.items():
+            if isinstance(value, list):       # the first entries of one of its arrays
+                field = getattr(st, name)
+                for i, v in enumerate(value):
+                    field[i] = v
+            else:
+                setattr(st, name, value)
 
     # ------------------------------------------------------------------ per law
-    def _reset_law(self) -> None:
-        """Clear the law's own state."""
+    def _cleared(self) -> dict[str, Any]:
+        """The state after a reset, without hold strokes."""
+        return {"law": self.law, "k": 0, "x_hold": None}
 
-    def _law_state(self) -> dict[str, Any]:
+    def _law_state(self, st) -> dict[str, Any]:
         return {}
 
-    def _set_law_state(self, state: dict[str, Any]) -> None:
-        """Restore the law's own state."""
-
-    def _dipper(self, x_ref: float, v_ref: float, x_q: float, p_l: float) -> float:
-        raise NotImplementedError
+    def _checked_law_state(self, state: dict[str, Any]) -> dict[str, Any]:
+        """The fields of the kernel's record that the law's part of ``state`` sets (a list:
+        the first entries of an array field)."""
+        return {}
 
 
 class PController(Controller):
     """Proportional dipper control ``u = kp (x_ref - x_q)`` (section 6.2, Kp = 600 %/m)."""
 
     law = "p"
+    law_code = LAW_P
     params_type = PParams
-
-    def _dipper(self, x_ref: float, v_ref: float, x_q: float, p_l: float) -> float:
-        return self.params.kp * (x_ref - x_q)
 
 
 class VffPiHpController(Controller):
@@ -262,39 +293,26 @@ class VffPiHpController(Controller):
     Anti-windup: the PI state is clamped each sample to the range that keeps
     ``u_ff + u_pi - u_hp`` within ``+-u_max``, i.e. the velocity-form PI continues from the
     applied (saturated) command, as a PLC does with ``U(n-1)`` in eq. 6.21.
+    (:func:`components.kernels.control.vff_dipper`.)
     """
 
     law = "vff-pi-hp"
+    law_code = LAW_VFF_PI_HP
     params_type = VffPiHpParams
 
-    def _reset_law(self) -> None:
-        self._e_prev = 0.0
-        self._u_pi = 0.0
-        self._u_hp = 0.0
-        self._p_l_prev: float | None = None
+    def _cleared(self) -> dict[str, Any]:
+        return {**super()._cleared(), "e_prev": 0.0, "u_pi": 0.0, "u_hp": 0.0,
+                "p_l_prev": None}
 
-    def _law_state(self) -> dict[str, Any]:
-        return {"e_prev": self._e_prev, "u_pi": self._u_pi, "u_hp": self._u_hp,
-                "p_l_prev": self._p_l_prev}
+    def _law_state(self, st) -> dict[str, Any]:
+        return {"e_prev": st.e_prev, "u_pi": st.u_pi, "u_hp": st.u_hp,
+                "p_l_prev": st.p_l_prev if st.p_l_seen else None}
 
-    def _set_law_state(self, state: dict[str, Any]) -> None:
-        self._e_prev = float(state["e_prev"])
-        self._u_pi = float(state["u_pi"])
-        self._u_hp = float(state["u_hp"])
-        self._p_l_prev = None if state["p_l_prev"] is None else float(state["p_l_prev"])
-
-    def _dipper(self, x_ref: float, v_ref: float, x_q: float, p_l: float) -> float:
-        par = self.params
-        half_t = 0.5 * par.sample_time
-        e = x_ref - x_q
-        u_pi = self._u_pi + par.kp * (e - self._e_prev) + half_t * par.ki * (e + self._e_prev)
-        p_l_prev = p_l if self._p_l_prev is None else self._p_l_prev
-        u_hp = ((par.khp * (p_l - p_l_prev) + (par.tau_hp - half_t) * self._u_hp)
-                / (par.tau_hp + half_t))
-        u_ff = (par.kffp if v_ref > 0.0 else par.kffn) * v_ref
-        u_pi = saturate(u_pi - u_hp + u_ff, par.u_max) + u_hp - u_ff  # anti-windup clamp
-        self._e_prev, self._u_pi, self._u_hp, self._p_l_prev = e, u_pi, u_hp, p_l
-        return u_ff + u_pi - u_hp
+    def _checked_law_state(self, state: dict[str, Any]) -> dict[str, Any]:
+        seen = state["p_l_prev"] is not None
+        return {"e_prev": float(state["e_prev"]), "u_pi": float(state["u_pi"]),
+                "u_hp": float(state["u_hp"]), "p_l_seen": seen,
+                "p_l_prev": float(state["p_l_prev"]) if seen else 0.0}
 
 
 class SmcController(Controller):
@@ -313,7 +331,8 @@ class SmcController(Controller):
     ``s_v = sgn(ebar_j - ebar_{j-1})``, ``s_a = sgn(ebar_j - 2 ebar_{j-1} + ebar_{j-2})``,
     updated with the averages and held in between; each is 0 until enough averages exist.
     ``|e|`` and ``sgn e`` use the current quantised sample. Differences below
-    :data:`SIGN_TOLERANCE` count as 0.
+    :data:`SIGN_TOLERANCE` count as 0. The average is the errors' sum, oldest first, over
+    ``n`` (:func:`components.kernels.control.smc_dipper`).
 
     The readings of :class:`~components.parameters.control.SmcParams` (``lambda_on``,
     ``filter``) move ``lam`` to another sign, or update ``u`` only with the averages, by
@@ -321,74 +340,32 @@ class SmcController(Controller):
     """
 
     law = "3smc"
+    law_code = LAW_SMC
     params_type = SmcParams
 
-    def _reset_law(self) -> None:
-        self._u = 0.0
-        self._buf: list[float] = []
-        self._count = 0
-        self._avg: list[float] = []
-        self._s_v = 0.0
-        self._s_a = 0.0
+    def _cleared(self) -> dict[str, Any]:
+        return {**super()._cleared(), "u": 0.0, "buf": [], "avg": [], "s_v": 0.0,
+                "s_a": 0.0}
 
-    def _law_state(self) -> dict[str, Any]:
-        return {"u": self._u, "buf": list(self._buf), "count": self._count,
-                "avg": list(self._avg), "s_v": self._s_v, "s_a": self._s_a}
+    def _law_state(self, st) -> dict[str, Any]:
+        return {"u": st.u_smc, "buf": [st.buf[i] for i in range(st.n_buf)],
+                "avg": [st.avg[i] for i in range(st.n_avg)], "s_v": st.s_v, "s_a": st.s_a}
 
-    def _set_law_state(self, state: dict[str, Any]) -> None:
+    def _checked_law_state(self, state: dict[str, Any]) -> dict[str, Any]:
         n = int(self.params.n_filter)
         buf = [float(v) for v in state["buf"]]
         avg = [float(v) for v in state["avg"]]
         if len(buf) > n or len(avg) > 3:
             raise ParameterError("SmcController.set_state: filter buffers too long "
                                  f"(buf {len(buf)} > {n} or avg {len(avg)} > 3)")
-        self._u = float(state["u"])
-        self._buf, self._avg = buf, avg
-        self._count = int(state["count"])
-        self._s_v, self._s_a = float(state["s_v"]), float(state["s_a"])
-
-    def _dipper(self, x_ref: float, v_ref: float, x_q: float, p_l: float) -> float:
-        par = self.params
-        n = int(par.n_filter)
-        e = x_q - x_ref
-        self._buf.append(e)
-        if len(self._buf) > n:
-            del self._buf[0]
-        self._count += 1
-        if self._count % n == 0:
-            self._avg.append(sum(self._buf) / n)
-            if len(self._avg) > 3:
-                del self._avg[0]
-            a = self._avg
-            if len(a) >= 2:
-                self._s_v = _sign(a[-1] - a[-2], SIGN_TOLERANCE)
-            if len(a) >= 3:
-                self._s_a = _sign(a[-1] - 2.0 * a[-2] + a[-3], SIGN_TOLERANCE)
-            if par.filter == "law":
-                # the whole law every n samples: n samples' worth of du/dt, held in between
-                self._u = saturate(self._u + n * par.sample_time * self._rate(e), par.u_max)
-        if par.filter != "law":
-            self._u = saturate(self._u + par.sample_time * self._rate(e), par.u_max)
-        return self._u
+        return {"u_smc": float(state["u"]), "buf": buf, "n_buf": len(buf), "avg": avg,
+                "n_avg": len(avg), "s_v": float(state["s_v"]), "s_a": float(state["s_a"])}
 
     @property
     def derivative_signs(self) -> tuple[float, float]:
         """The estimated signs ``(s_v, s_a)`` of the error's velocity and acceleration that the
         last sample used (-1, 0 or 1)."""
-        return self._s_v, self._s_a
-
-    def _rate(self, e: float) -> float:
-        """du/dt of eq. 8.1 with lambda on the sign ``params.lambda_on`` names."""
-        par = self.params
-        s_e, s_v, s_a = _sign(e), self._s_v, self._s_a
-        where = par.lambda_on
-        if where == "e":
-            w = par.lam * s_e + s_v + s_a
-        elif where == "de":
-            w = s_e + par.lam * s_v + s_a
-        else:
-            w = s_e + s_v + par.lam * s_a
-        return -par.alpha * abs(e) ** par.k * w
+        return self._st.s_v, self._st.s_a
 
 
 _LAWS: dict[str, type[Controller]] = {
@@ -401,7 +378,8 @@ LAWS = tuple(_LAWS)
 
 
 def make_controller(law: str, params: CommonControlParams | None = None,
-                    x_hold: Sequence[float] | None = None) -> Controller:
+                    x_hold: Sequence[float] | None = None, *,
+                    native: bool | None = None) -> Controller:
     """A controller for ``law`` in ``"p"``, ``"vff-pi-hp"``, ``"3smc"`` (case-insensitive).
 
     Parameters
@@ -412,6 +390,9 @@ def make_controller(law: str, params: CommonControlParams | None = None,
         Must match the law; thesis defaults if omitted.
     x_hold : sequence of 4 floats, optional
         Hold strokes of boom, extender, bucket (m); by default the initial strokes.
+    native : bool, optional
+        The compiled kernel (``True``), the Python one (``False``) or the compiled one when
+        available (``None``): the same numbers to the last bit.
 
     Raises
     ------
@@ -422,7 +403,7 @@ def make_controller(law: str, params: CommonControlParams | None = None,
         cls = _LAWS[str(law).lower()]
     except KeyError:
         raise ParameterError(f"unknown control law {law!r}; known: {', '.join(LAWS)}") from None
-    return cls(params, x_hold=x_hold)
+    return cls(params, x_hold=x_hold, native=native)
 
 
 __all__ = [

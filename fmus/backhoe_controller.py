@@ -25,13 +25,13 @@ import math
 from pythonfmu import Fmi2Causality as C
 from pythonfmu import Fmi2Variability as V
 
-from components.controllers import make_controller
+from components.controllers import SIGN_TOLERANCE, make_controller
 from components.experiments import DEFAULT, DEFAULT_LAW, equilibrium
 from components.parameters.hydraulics import drive_params
 from components.parameters.names import CYLINDERS, LAW_NAMES, SCENARIO_NAMES
 from components.parameters.settings import CONTROL_SETTINGS, control_from_settings
 
-from .backhoe_fmu_base import BackhoeSlave, choice
+from .backhoe_fmu_base import BackhoeSlave, choice, on_grid
 
 _STROKE = {d: drive_params(d).cylinder.stroke for d in CYLINDERS}
 _P_RANGE = (-1e5, 350e5)
@@ -61,7 +61,6 @@ class Controller(BackhoeSlave):
         self.p_s = eq.p_s
         self.u_boom = self.u_dipper = self.u_extender = self.u_bucket = 0.0
         self.model = None
-        self._next = 0
         self.add_string_parameter("law", "control law: " + ", ".join(LAW_NAMES))
         self.add_string_parameter("scenario", "gain set: " + ", ".join(SCENARIO_NAMES))
         self.add_settings(CONTROL_SETTINGS)
@@ -95,23 +94,33 @@ class Controller(BackhoeSlave):
               float(self.x_bucket)]
         self.model = make_controller(law, params, x_hold=x0)
         self.model.reset(x0)
-        self._next = math.ceil(self.time / self.sample_time - 1e-9)
+        # the first sample: the first multiple of the sample time at or after the start
+        self.model.state_record.next = math.ceil(self.time / params.sample_time - 1e-9)
 
     def step(self, t: float, h: float) -> None:
-        ts = self.sample_time
-        end = t + h
-        xs = [self.x_boom, self.x_dipper, self.x_extender, self.x_bucket]
-        u = None
-        while self._next * ts < end - 1e-9 * ts:
-            # inputs checked finite by the base class
-            u = self.model.step_unchecked(self.x_ref, self.v_ref, xs, self.p_a, self.p_b)
-            self._next += 1
-        if u is not None:
-            self.u_boom, self.u_dipper, self.u_extender, self.u_bucket = (float(a) for a in u)
+        # the samples in [t, t + h), the inputs checked finite by the base class
+        m = self.model
+        if m.kernel.control_until(m.constants, m.state_record, t + h, self.x_ref, self.v_ref,
+                                  self.x_boom, self.x_dipper, self.x_extender, self.x_bucket,
+                                  self.p_a, self.p_b, SIGN_TOLERANCE):
+            self.u_boom, self.u_dipper, self.u_extender, self.u_bucket = m.commands
+
+    def compiled_step(self):
+        """The samples of a step on the binary's array
+        (:class:`components.kernels.control.ControllerStepper`; ``p_s`` does not enter a
+        sample)."""
+        where = self.stepper_indices(
+            ("x_ref", "v_ref", "x_boom", "x_dipper", "x_extender", "x_bucket", "p_a", "p_b"),
+            ("u_boom", "u_dipper", "u_extender", "u_bucket"))
+        m = self.model
+        return m.kernel.ControllerStepper(m.constants, m.state_record, self._fmi_values,
+                                          *where, on_grid, SIGN_TOLERANCE)
 
     def model_state(self):
-        return None if self.model is None else (self.model.get_state(), self._next)
+        return None if self.model is None else (self.model.get_state(),
+                                                self.model.state_record.next)
 
     def set_model_state(self, state) -> None:
-        s, self._next = state
+        s, next_sample = state
         self.model.set_state(s)
+        self.model.state_record.next = next_sample

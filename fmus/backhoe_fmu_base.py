@@ -539,14 +539,15 @@ class BackhoeSlave(Fmi2Slave):
         the binary's value array (:meth:`_fmi_stepper`), or ``None`` (the default: every step
         runs :meth:`do_step`). Called after initialisation, with :attr:`_fmi_values` set.
 
-        A stepper has ``step(t, h) -> int``, ``step_in``, ``h``, ``t`` and ``steps``: ``step``
-        takes the step exactly as :meth:`do_step` would - the same checks, arithmetic and
+        A stepper has ``step(t, h) -> int``, ``step_in``, ``h``, ``t`` and ``steps``. The
+        binary calls ``step`` only when every input lies inside its declared range (NaN and
+        infinities are out; otherwise :meth:`do_step` runs, with its clamps and messages).
+        ``step`` takes the step exactly as :meth:`do_step` would - the same arithmetic and
         outputs, the state shared with the component - and returns 0, or changes nothing and
-        returns 1 for anything but the usual case (an input outside its range or not finite,
-        a step size other than ``step_in``, a step that would fail); it writes the outputs
-        into the array and counts ``steps``; ``t`` is the start of its last step (as the host
-        gave it, or on the grid), ``h`` the grid value of ``step_in`` (set by
-        :meth:`do_step`)."""
+        returns 1 for anything but the usual case (a step size other than ``step_in``, a step
+        that would fail); it writes the outputs into the array and counts ``steps``; ``t`` is
+        the start of its last step (as the host gave it, or on the grid), ``h`` the grid value
+        of ``step_in`` (set by :meth:`do_step`)."""
         return None
 
     def set_model_state(self, state: Any) -> None:
@@ -626,17 +627,11 @@ class BackhoeSlave(Fmi2Slave):
         return array, ctypes.addressof(array), n, kinds, lows, highs
 
     def stepper_indices(self, inputs, outputs):
-        """For :meth:`compiled_step`: ``(input indices, lows, highs, output indices)`` in the
-        binary's array for the variables ``inputs`` (in the stepper's order; the bounds of the
-        step's input check) and ``outputs``, or ``None`` unless ``inputs`` are exactly this
-        FMU's inputs."""
-        if sorted(inputs) != sorted(self._inputs):
-            return None
+        """For :meth:`compiled_step`: the indices in the binary's array of the variables
+        ``inputs`` and ``outputs`` (two lists, in the stepper's order). The binary checks every
+        input against its declared range before it calls the stepper."""
         vr = self._fmi_vr
-        bounds = {n: (lo, hi) for n, lo, hi in zip(self._inputs, self._lows, self._highs,
-                                                     strict=True)}
-        return ([vr[n] for n in inputs], [bounds[n][0] for n in inputs],
-                [bounds[n][1] for n in inputs], [vr[n] for n in outputs])
+        return [vr[n] for n in inputs], [vr[n] for n in outputs]
 
     def _fmi_stepper(self):
         """For the binary, after initialisation: the ``step(t, h)`` it calls in

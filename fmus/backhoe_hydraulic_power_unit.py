@@ -86,8 +86,6 @@ class HydraulicPowerUnit(BackhoeSlave):
         """The unit's step on the binary's array
         (:class:`components.kernels.hydraulics.PumpStepper`)."""
         where = self.stepper_indices(_LOADS, ("p_s", "q_pump", "swash"))
-        if where is None:
-            return None
         m = self.model
         return m.kernel.PumpStepper(m.constants, m.state_record, self._fmi_values, *where,
                                     self._fmi_vr["p_cmd"])

@@ -135,8 +135,6 @@ class BackhoeMechanics(BackhoeSlave):
         read."""
         where = self.stepper_indices(("f_boom", "f_dipper", "f_extender", "f_bucket", *_TOOL_F),
                                      _STATE_OUT)
-        if where is None:
-            return None
         m = self.model
         return m.kernel.ArmStepper(m.constants, m.work, self._fmi_values, *where,
                                    m.params.integration.max_substep)

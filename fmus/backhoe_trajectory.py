@@ -49,10 +49,8 @@ class Trajectory(BackhoeSlave):
     def compiled_step(self):
         """The profile at the end of each step on the binary's array
         (:class:`components.kernels.control.ProfileStepper`)."""
-        where = self.stepper_indices((), ("x_ref", "v_ref", "a_ref", "j_ref"))
-        if where is None:
-            return None
-        return self.model.kernel.ProfileStepper(self.model.table, self._fmi_values, where[3],
+        _, outputs = self.stepper_indices((), ("x_ref", "v_ref", "a_ref", "j_ref"))
+        return self.model.kernel.ProfileStepper(self.model.table, self._fmi_values, outputs,
                                                 on_grid)
 
     def _publish(self, t: float) -> None:

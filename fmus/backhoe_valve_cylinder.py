@@ -124,11 +124,9 @@ class ValveCylinder(BackhoeSlave):
     def compiled_step(self):
         """The drive's step on the binary's array
         (:class:`components.kernels.hydraulics.DriveStepper`): the inputs ``u, p_s, x, v``
-        and ``f_hold`` (checked only), the six outputs."""
-        where = self.stepper_indices(("u", "p_s", "x", "v", "f_hold"),
+        (``f_hold`` does not enter a step), the six outputs."""
+        where = self.stepper_indices(("u", "p_s", "x", "v"),
                                      ("f", "f_mean", "p_a", "p_b", "q_s", "x_v"))
-        if where is None:
-            return None
         m = self.model
         return m.kernel.DriveStepper(m.constants, m.state_record, self._fmi_values, *where,
                                      on_grid)

@@ -2,9 +2,11 @@
 without entering Python must be :meth:`do_step`'s to the last bit, and decline everything else.
 
 The slaves run here in-process on their own value array (as the binary sets it up), the
-stepper beside :meth:`do_step`; ``tests/test_fmus.py`` compares whole FMI sessions through the
-binary with and without the array (``_trace``), and the last test here checks that a real host
-does take the compiled step.
+stepper beside :meth:`do_step`, called as the binary calls it: only when every input lies
+inside its declared range (:func:`_binary_step`). ``tests/test_fmus.py`` compares whole FMI
+sessions through the binary with and without the array (``_trace``), and the last tests here
+check that a real host does take the compiled step and leaves every input out of range to
+``do_step``.
 """
 
 import gc
@@ -15,6 +17,7 @@ from fmu_util import Fmu
 
 from components.native import is_compiled as native_form
 from fmus import DRIVE_TYPES
+from fmus.backhoe_controller import Controller
 from fmus.backhoe_hydraulic_power_unit import HydraulicPowerUnit
 from fmus.backhoe_mechanics import BackhoeMechanics
 from fmus.backhoe_trajectory import Trajectory
@@ -23,19 +26,32 @@ from fmus.backhoe_valve_cylinder import BoomDrive, BucketDrive, DipperDrive, Ext
 DRIVES = {c.__name__: c for c in (BoomDrive, DipperDrive, ExtenderDrive, BucketDrive)}
 #: the FMU types with a compiled step
 STEPPED = {**DRIVES, "HydraulicPowerUnit": HydraulicPowerUnit,
-           "BackhoeMechanics": BackhoeMechanics, "Trajectory": Trajectory}
+           "BackhoeMechanics": BackhoeMechanics, "Trajectory": Trajectory,
+           **{f"Controller_{law}": Controller for law in ("p", "vff-pi-hp", "3smc")}}
 H = 1e-3
 
 
-def _slave(cls, native, monkeypatch):
+def _slave(cls, native, monkeypatch, law=None):
     monkeypatch.setenv("BACKHOE_NATIVE", "1" if native else "0")
     s = cls(instance_name=f"{cls.__name__}_{native}", resources=None)
-    s._fmi_buffer_layout()
+    _, _, _, kinds, lows, highs = s._fmi_buffer_layout()
+    s._test_ranges = [(vr, lows[vr], highs[vr]) for vr, kind in enumerate(kinds) if kind == 1]
     s.setup_experiment(0.0, None, None)
     s.enter_initialization_mode()
+    if law is not None:
+        s.law = law
     s.exit_initialization_mode()
     assert getattr(s.model, "native", native_form(s.model.kernel)) is native
     return s
+
+
+def _binary_step(s, step, t, h):
+    """``fmi2DoStep``'s call of the stepper (``fmus/native/pyfmi2.c``): only with every input
+    inside the range the slave gave the binary (NaN and infinities are out); 1 otherwise."""
+    values = s._fmi_values
+    if all(lo <= values[vr] <= hi for vr, lo, hi in s._test_ranges):
+        return step(t, h)
+    return 1
 
 
 def _put(s, **values):
@@ -62,6 +78,12 @@ def _inputs(s, k):
         values = {n: f * (1.0 + 0.05 * math.sin(0.01 * k + i)) for i, (n, f)
                   in enumerate(zip(names, start, strict=True))}
         return {**values, "f_tool_x": 100.0 * math.sin(0.03 * k), "f_tool_y": -500.0}
+    if isinstance(s, Controller):          # the dipper tracks, the others drift a little
+        x_ref = 0.3 + 0.1 * math.sin(0.005 * k)
+        return {"x_ref": x_ref, "v_ref": 0.0005 * math.cos(0.005 * k),
+                "x_dipper": x_ref + 0.002 * math.sin(0.07 * k) + (0.02 if k % 113 == 7 else 0),
+                "x_boom": 0.4 + 1e-4 * math.sin(0.01 * k), "p_a": 60e5 + 20e5 * math.sin(0.03 * k),
+                "p_b": 50e5 + (300.5e5 if k % 89 == 40 else 0.0)}  # now and then out: clamped
     if isinstance(s, HydraulicPowerUnit):
         q = 2e-4 * (1.0 + math.sin(0.02 * k)) + (4e-4 if k % 150 > 120 else 0.0)
         return {"q_boom": q, "q_dipper": 0.5 * q, "q_extender": 1e-5, "q_bucket": 0.25 * q}
@@ -75,8 +97,9 @@ def _inputs(s, k):
 @pytest.mark.parametrize("fmu_type", list(STEPPED))
 def test_the_stepper_takes_the_steps_of_do_step_to_the_last_bit(fmu_type, native,
                                                                 monkeypatch):
-    a = _slave(STEPPED[fmu_type], native, monkeypatch)
-    b = _slave(STEPPED[fmu_type], native, monkeypatch)
+    law = fmu_type.split("_")[1] if fmu_type.startswith("Controller_") else None
+    a = _slave(STEPPED[fmu_type], native, monkeypatch, law)
+    b = _slave(STEPPED[fmu_type], native, monkeypatch, law)
     pump = fmu_type == "HydraulicPowerUnit"
     step = a._fmi_stepper()
     assert step is not None and b._fmi_stepper() is not None
@@ -106,7 +129,7 @@ def test_the_stepper_takes_the_steps_of_do_step_to_the_last_bit(fmu_type, native
             a._fmi_pull()
             b._fmi_pull()
             assert a.get_real(list(a._fmi_vr.values())) == b.get_real(list(b._fmi_vr.values()))
-        if step(t, h) == 0:
+        if _binary_step(a, step, t, h) == 0:
             taken += 1
         else:
             declined += 1
@@ -125,40 +148,81 @@ def test_the_stepper_takes_the_steps_of_do_step_to_the_last_bit(fmu_type, native
 
 
 @pytest.mark.parametrize("native", [True, False], ids=["compiled", "python"])
-@pytest.mark.parametrize("bad", [{"u": math.nan}, {"u": 100.5}, {"p_s": -1.0},
-                                 {"x": 10.0}, {"v": math.inf}, {"f_hold": math.nan},
-                                 {"h": 2e-3}], ids=lambda b: f"{next(iter(b))}_bad")
-def test_the_drive_stepper_declines_anything_but_the_usual_step_and_changes_nothing(
-        native, bad, monkeypatch):
-    s = _slave(DipperDrive, native, monkeypatch)
+@pytest.mark.parametrize("fmu_type", [t for t in STEPPED if t != "Trajectory"]
+                         + ["pump_sum_overflows", "pump_new_set_point"])
+def test_a_stepper_declines_anything_but_the_usual_step_and_changes_nothing(
+        fmu_type, native, monkeypatch):
+    """Another step size (every stepper); for the power unit load flows in range whose sum
+    overflows, and a new set point. (Inputs out of range never reach a stepper: the host
+    test below.)"""
+    cls = {"pump_sum_overflows": HydraulicPowerUnit,
+           "pump_new_set_point": HydraulicPowerUnit}.get(fmu_type) or STEPPED[fmu_type]
+    s = _slave(cls, native, monkeypatch)
     step = s._fmi_stepper()
     assert s.do_step(0.0, H)               # the first step sets the step size
     assert step(H, H) == 0
-    bad = dict(bad)
-    h = bad.pop("h", H)
-    _put(s, **bad)
-    before = repr((s._fmi_values.tolist(), s.model.get_state(), s._stepper.steps))  # NaN too
+    h = H
+    if fmu_type == "pump_sum_overflows":
+        _put(s, q_boom=1e308, q_bucket=1e308)
+    elif fmu_type == "pump_new_set_point":
+        _put(s, p_cmd=150e5)
+    else:
+        h = 2e-3
+    before = repr((s._fmi_values.tolist(), s.model.get_state(), s._stepper.steps))
     assert step(2 * H, h) == 1
     assert repr((s._fmi_values.tolist(), s.model.get_state(), s._stepper.steps)) == before
 
 
-@pytest.mark.parametrize("cls, bad", [
-    (HydraulicPowerUnit, {"q_dipper": math.nan}), (HydraulicPowerUnit, {"q_boom": math.inf}),
-    (HydraulicPowerUnit, {"q_boom": 1e308, "q_bucket": 1e308}),
-    (HydraulicPowerUnit, {"p_cmd": 150e5}), (BackhoeMechanics, {"f_tool_y": math.nan}),
-    (BackhoeMechanics, {"f_boom": 2e7}), (BackhoeMechanics, {"f_dipper": -math.inf})],
-    ids=["pump_nan", "pump_inf", "pump_sum_overflows", "pump_new_set_point", "arm_nan",
-         "arm_beyond_max_force", "arm_inf"])
-def test_the_pump_and_arm_steppers_decline_anything_but_the_usual_step_and_change_nothing(
-        cls, bad, monkeypatch):
-    s = _slave(cls, True, monkeypatch)
-    step = s._fmi_stepper()
-    assert s.do_step(0.0, H)
-    assert step(H, H) == 0
-    _put(s, **bad)
-    before = repr((s._fmi_values.tolist(), s.model.get_state(), s._stepper.steps))
-    assert step(2 * H, H) == 1
-    assert repr((s._fmi_values.tolist(), s.model.get_state(), s._stepper.steps)) == before
+#: through a host, inputs out of their range: (FMU type, the input, its value, whether
+#: do_step takes the step: clamped inside the tolerance, refused outside or when not finite)
+OUT_OF_RANGE = [
+    ("DipperDrive", "u", math.nan, False), ("DipperDrive", "u", 100.5, True),
+    ("DipperDrive", "p_s", -1.0, True), ("DipperDrive", "x", 10.0, False),
+    ("DipperDrive", "v", math.inf, False), ("DipperDrive", "f_hold", math.nan, False),
+    ("HydraulicPowerUnit", "q_dipper", math.nan, False),
+    ("HydraulicPowerUnit", "q_boom", -math.inf, False),
+    ("BackhoeMechanics", "f_tool_y", math.nan, False),
+    ("BackhoeMechanics", "f_boom", 2e7, False),
+    ("Controller", "p_b", 350.5e5, True), ("Controller", "x_dipper", math.nan, False)]
+
+
+@pytest.mark.parametrize("fmu_type, name, value, taken", OUT_OF_RANGE,
+                         ids=[f"{t}_{n}_{v}" for t, n, v, _ in OUT_OF_RANGE])
+def test_a_host_steps_inputs_out_of_range_through_do_step(fmu_type, name, value, taken,
+                                                          built, monkeypatch):
+    """Through the binary in fmpy: a step with an input out of its range does not reach the
+    compiled step (the binary checks every input first); ``do_step`` clamps it or refuses the
+    step, naming it, exactly as with every call in Python; the next steps are compiled
+    again."""
+    path = built[DRIVE_TYPES["dipper"]] if fmu_type == "DipperDrive" else built[fmu_type]
+    sessions = {}
+    for python_values in (False, True):
+        monkeypatch.setenv("BACKHOE_FMU_PYTHON_VALUES", "1" if python_values else "0")
+        iname = f"{fmu_type}_{name}_{python_values}"
+        f = Fmu(path, iname)
+        f.init()
+        slave = next(o for o in gc.get_objects()
+                     if type(o).__name__ == fmu_type and getattr(o, "instance_name", "") == iname)
+        outputs = [v.name for v in f.md.modelVariables if v.causality == "output"]
+        start = f.get(name)
+        statuses, steps = [], []
+        for k in range(6):
+            f.set(**{name: value if k == 3 else start})
+            try:
+                f.step(k * H, H)
+                statuses.append("ok")
+            except Exception as exc:  # fmpy's FMICallException: the step refused
+                statuses.append(type(exc).__name__)
+            steps.append(None if slave._stepper is None else slave._stepper.steps)
+        final = f.get(*outputs)
+        f.close()                  # terminate: the clamps are reported
+        sessions[python_values] = (statuses, final, [m.replace(iname, "") for _, m
+                                                     in f.messages if name in m])
+        if not python_values:
+            assert steps[2:] == [2, 2, 3, 4], steps     # step 3 went to do_step
+    assert sessions[False] == sessions[True]
+    statuses, _, messages = sessions[False]
+    assert (statuses[3] == "ok") is taken and messages
 
 
 def test_the_drive_stepper_is_what_a_host_steps(built, monkeypatch):

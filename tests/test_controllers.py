@@ -185,7 +185,7 @@ def test_3smc_n8_filter_and_integrated_switching_law():
            for x in _smc_positions(counts, 0.3)]
     assert got == pytest.approx(expected, abs=1e-12)
     st = ctrl.get_state()
-    assert (st["s_v"], st["s_a"], st["count"]) == (1.0, 1.0, 32)
+    assert (st["s_v"], st["s_a"], st["k"]) == (1.0, 1.0, 32)
     assert st["avg"] == pytest.approx([2.75e-4, 3.125e-4, 4e-4], abs=1e-15)
 
 

@@ -260,6 +260,44 @@ def test_power_unit_steps_are_bit_identical():
     assert relief and saturated == {0.0, 1.0}
 
 
+@needs_kernels
+@pytest.mark.parametrize("law, reading", [("p", {}), ("vff-pi-hp", {}), ("3smc", {}),
+                                          ("3smc", {"filter": "law", "lambda_on": "dde"}),
+                                          ("3smc", {"k": 0.5, "n_filter": 3,
+                                                    "lambda_on": "de"})],
+                         ids=["p", "vff-pi-hp", "3smc", "3smc_law_dde", "3smc_k_n_de"])
+def test_controller_samples_are_bit_identical(law, reading):
+    """Every law and the 3SMC readings, sampled by the compiled and the interpreted kernel:
+    a reference that reverses and jumps, strokes that cross sensor counts, pressures that
+    step; commands saturate both ways; states saved and restored between the forms."""
+    from components.controllers import make_controller
+    from components.parameters.control import law_params
+
+    params = law_params(law, "progressive")
+    if reading:
+        params = params.replace(**reading)
+    a = make_controller(law, params, native=False)
+    b = make_controller(law, params, native=True)
+    assert native.is_compiled(b.kernel) and not native.is_compiled(a.kernel)
+    x0 = [0.4, 0.3, 0.2, 0.1]
+    for c in (a, b):
+        c.reset(x0)
+    rnd = random.Random(f"controller {law} {reading}")
+    saturated = set()
+    for k in range(6000):
+        x_ref = 0.3 + 0.2 * math.sin(0.002 * k) + (0.05 if k % 1500 > 1400 else 0.0)
+        xs = [x + rnd.gauss(0.0, 3e-4) for x in x0]
+        xs[1] = (x_ref + rnd.gauss(0.0, 2e-3) + (0.25 if k % 700 > 650 else 0.0)
+                 - (0.25 if 300 < k % 700 < 350 else 0.0))
+        args = (x_ref, rnd.uniform(-0.2, 0.2), xs, rnd.uniform(0, 200e5), rnd.uniform(0, 200e5))
+        assert a.step_unchecked(*args) == b.step_unchecked(*args), k
+        assert a.get_state() == b.get_state(), k
+        saturated.update(u for u in a.commands if abs(u) == 100.0)
+        if k == 3000:              # a state of one form into the other
+            b.set_state(a.get_state())
+    assert saturated == {100.0, -100.0}
+
+
 # ---------------------------------------------------------------------- whole runs
 @needs_kernels
 @pytest.mark.parametrize("profile", ["acceleration", "progressive"])

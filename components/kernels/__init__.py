@@ -10,17 +10,19 @@ and chooses which a component runs; both give the same numbers to the last bit
 - :mod:`.hydraulics`: bulk modulus, orifice laws, the drive's sub-step loop and continuous
   form, the power unit's;
 - :mod:`.mechanics`: the arm's kinematics, dynamics, friction, end stops, ROS2 step and
-  continuous form.
-
-The loads (a few comparisons per step) stay plain Python in :mod:`components.loads`.
+  continuous form;
+- :mod:`.control`: the reference profile's quintics, the PLC's sample of the three control
+  laws.
 
 A kernel takes a typed record of constants (a class of the same module, made by the
 component that owns the parameters) and plain floats, and checks nothing; the components'
-public methods check their inputs once. The drive and the power unit keep their state in a
-record of the kernel too (``DriveState``, ``PumpState``), which the components' methods and
-the FMUs' compiled steps (``DriveStepper``, ``PumpStepper``: the usual FMU step on the FMU
-binary's value array, with the FMU's input checks) advance alike. Passing a record of another
-kind is an error that names it (the compiled kernels check the type of every record).
+public methods check their inputs once. The components keep their state in a record of the
+kernel too (``DriveState``, ``PumpState``, ``ArmWork``, ``ControlState``), which the
+components' methods and the FMUs' compiled steps (``DriveStepper``, ``PumpStepper``,
+``ArmStepper``, ``ProfileStepper``, ``ControllerStepper``: the usual FMU step on the FMU
+binary's value array, which checks the inputs' ranges before) advance alike. Passing a record
+of another kind is an error that names it (the compiled kernels check the type of every
+record).
 """
 
 

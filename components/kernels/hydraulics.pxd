@@ -73,18 +73,11 @@ cpdef int drive_advance(DriveConstants c, DriveState st, double u, double p_s, d
                         double v, double h, double t0) except -1
 
 
-@cython.locals(i=Py_ssize_t, value=double)
-cdef bint inputs_in_range(double[::1] values, int[::1] inputs, double[::1] lows,
-                          double[::1] highs, Py_ssize_t n) except -1
-
-
 cdef class DriveStepper:
     cdef public DriveConstants c
     cdef public DriveState st
     cdef public double[::1] values
-    cdef public Py_ssize_t n_in
     cdef public int[::1] inputs, outputs
-    cdef public double[::1] lows, highs
     cdef public object grid
     cdef public double step_in, h, t
     cdef public long steps
@@ -144,7 +137,6 @@ cdef class PumpStepper:
     cdef public PumpState st
     cdef public double[::1] values
     cdef public int[::1] inputs, outputs
-    cdef public double[::1] lows, highs
     cdef public Py_ssize_t i_pcmd
     cdef public double step_in, h, t
     cdef public long steps

@@ -362,47 +362,30 @@ def drive_advance(c, st, u, p_s, x, v, h, t0):
     return 0
 
 
-def inputs_in_range(values, inputs, lows, highs, n):
-    """Whether each of the ``n`` inputs ``values[inputs[i]]`` lies in ``[lows[i], highs[i]]``
-    (finite bounds: NaN and infinities are out): a stepper's check of an FMU's inputs."""
-    for i in range(n):
-        value = values[inputs[i]]
-        if not (lows[i] <= value <= highs[i]):
-            return False
-    return True
-
-
 class DriveStepper:
     """A drive FMU's step on the FMU binary's array of variable values
     (:mod:`fmus.backhoe_valve_cylinder`, ``docs/architecture.md``: a step without Python).
 
-    ``step(t, h)`` reads the inputs at the indices ``inputs`` of ``values``; when every one
-    lies inside ``[lows[i], highs[i]]`` (finite bounds: NaN and infinities fail), ``h`` is
-    the step size ``step_in`` that the plan of ``st`` was made for, and the step is taken
-    (:func:`drive_advance`), it writes the outputs ``f, f_mean, p_a, p_b, q_s, x_v`` at the
-    indices ``outputs``, counts the step in ``steps`` and returns 0. Otherwise it changes
-    nothing and returns 1: the FMU's Python ``do_step`` then takes the step, with its clamps,
-    messages and new plans. ``grid`` is the FMUs' clock (:func:`fmus.backhoe_fmu_base.on_grid`);
-    ``t`` the last step's start on it, ``h`` its step size (the grid value of ``step_in``).
-    The inputs are ``u, p_s, x, v`` and then any the drive does not read in a step
-    (``f_hold``: checked only).
+    The FMU binary calls ``step(t, h)`` only when every input of the FMU lies inside its
+    declared range (NaN and infinities are out: ``fmus/native/pyfmi2.c``, the one check of
+    the steppers' inputs). It reads the inputs ``u, p_s, x, v`` at the indices ``inputs`` of
+    ``values``; when ``h`` is the step size ``step_in`` that the plan of ``st`` was made for
+    and the step is taken (:func:`drive_advance`), it writes the outputs ``f, f_mean, p_a, p_b,
+    q_s, x_v`` at the indices ``outputs``, counts the step in ``steps`` and returns 0.
+    Otherwise it changes nothing and returns 1: the FMU's Python ``do_step`` then takes the
+    step, with its messages and new plans. ``grid`` is the FMUs' clock
+    (:func:`fmus.backhoe_fmu_base.on_grid`); ``t`` the last step's start on it, ``h`` its step
+    size (the grid value of ``step_in``).
     """
 
-    def __init__(self, c, st, values, inputs, lows, highs, outputs, grid):
-        if len(inputs) < 4 or len(lows) != len(inputs) or len(highs) != len(inputs):
-            raise ValueError(f"DriveStepper: needs the indices and bounds of u, p_s, x, v "
-                             f"and of any further input, got {len(inputs)}, {len(lows)} and "
-                             f"{len(highs)}")
-        if len(outputs) != 6:
-            raise ValueError(f"DriveStepper: needs the indices of 6 outputs, got "
-                             f"{len(outputs)}")
+    def __init__(self, c, st, values, inputs, outputs, grid):
+        if len(inputs) != 4 or len(outputs) != 6:
+            raise ValueError(f"DriveStepper: needs the indices of u, p_s, x, v and of 6 "
+                             f"outputs, got {len(inputs)} and {len(outputs)}")
         self.c = c
         self.st = st
         self.values = values
-        self.n_in = len(inputs)
         self.inputs = array("i", inputs)
-        self.lows = array("d", lows)
-        self.highs = array("d", highs)
         self.outputs = array("i", outputs)
         self.grid = grid
         self.step_in = 0.0
@@ -417,8 +400,6 @@ class DriveStepper:
             return 1
         values = self.values
         inputs = self.inputs
-        if not inputs_in_range(values, inputs, self.lows, self.highs, self.n_in):
-            return 1
         u = values[inputs[0]]
         t = self.grid(t)
         st.time = t
@@ -654,22 +635,19 @@ class PumpStepper:
     """The power unit FMU's step on the FMU binary's array of variable values
     (:mod:`fmus.backhoe_hydraulic_power_unit`; the contract of :class:`DriveStepper`).
 
-    The inputs are the four load flows (their sum, left to right, is ``q_load``), checked
-    against ``lows``/``highs``; the outputs ``p_s, q_pump, swash``. The set point at
+    The inputs are the four load flows (their sum, left to right, is ``q_load``; a sum that
+    overflows goes to ``do_step``); the outputs ``p_s, q_pump, swash``. The set point at
     ``i_pcmd`` must be the constants' ``pcmd``: a new one (tunable) goes to ``do_step``.
     """
 
-    def __init__(self, c, st, values, inputs, lows, highs, outputs, i_pcmd):
-        if len(inputs) != 4 or len(lows) != 4 or len(highs) != 4 or len(outputs) != 3:
-            raise ValueError(f"PumpStepper: needs the indices and bounds of 4 inputs and the "
-                             f"indices of 3 outputs, got {len(inputs)}, {len(lows)}, "
-                             f"{len(highs)} and {len(outputs)}")
+    def __init__(self, c, st, values, inputs, outputs, i_pcmd):
+        if len(inputs) != 4 or len(outputs) != 3:
+            raise ValueError(f"PumpStepper: needs the indices of 4 inputs and of 3 outputs, "
+                             f"got {len(inputs)} and {len(outputs)}")
         self.c = c
         self.st = st
         self.values = values
         self.inputs = array("i", inputs)
-        self.lows = array("d", lows)
-        self.highs = array("d", highs)
         self.outputs = array("i", outputs)
         self.i_pcmd = i_pcmd
         self.step_in = 0.0
@@ -684,8 +662,6 @@ class PumpStepper:
             return 1
         values = self.values
         inputs = self.inputs
-        if not inputs_in_range(values, inputs, self.lows, self.highs, 4):
-            return 1
         if values[self.i_pcmd] != self.c.pcmd:
             return 1
         q_load = values[inputs[0]] + values[inputs[1]] + values[inputs[2]] + values[inputs[3]]

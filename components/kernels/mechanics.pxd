@@ -195,14 +195,12 @@ cdef class ArmStepper:
     cdef public ArmWork w
     cdef public double[::1] values
     cdef public int[::1] inputs, outputs
-    cdef public double[::1] lows, highs
     cdef public double max_substep, plan_h, hs
     cdef public int n
     cdef public double step_in, h, t
     cdef public long steps
 
-    @cython.locals(values='double[::1]', inputs='int[::1]', lows='double[::1]',
-                   highs='double[::1]', outputs='int[::1]', i=Py_ssize_t, value=double,
-                   n=int, w=ArmWork, x0=double, x1=double, x2=double, x3=double, v0=double,
+    @cython.locals(values='double[::1]', inputs='int[::1]', outputs='int[::1]',
+                   i=Py_ssize_t, n=int, w=ArmWork, x0=double, x1=double, x2=double, x3=double, v0=double,
                    v1=double, v2=double, v3=double, bad=int)
     cpdef int step(self, double t, double h) except -1

@@ -792,22 +792,18 @@ class ArmStepper:
 
     The arm's state is ``(w.x, w.v)`` of its work record ``w``
     (:class:`components.mechanics.Arm` keeps it there). The inputs are the four cylinder
-    forces and the tool force ``x, y``, checked against ``lows``/``highs``; the outputs the 16
-    of :func:`outputs`, which must all be finite. A step is ``n = ceil(h / max_substep)`` ROS2
-    sub-steps (:func:`arm_step`).
+    forces and the tool force ``x, y``; the outputs the 16 of :func:`outputs`, which must all
+    be finite. A step is ``n = ceil(h / max_substep)`` ROS2 sub-steps (:func:`arm_step`).
     """
 
-    def __init__(self, c, w, values, inputs, lows, highs, outputs, max_substep):
-        if len(inputs) != 6 or len(lows) != 6 or len(highs) != 6 or len(outputs) != 16:
-            raise ValueError(f"ArmStepper: needs the indices and bounds of 6 inputs and the "
-                             f"indices of 16 outputs, got {len(inputs)}, {len(lows)}, "
-                             f"{len(highs)} and {len(outputs)}")
+    def __init__(self, c, w, values, inputs, outputs, max_substep):
+        if len(inputs) != 6 or len(outputs) != 16:
+            raise ValueError(f"ArmStepper: needs the indices of 6 inputs and of 16 outputs, "
+                             f"got {len(inputs)} and {len(outputs)}")
         self.c = c
         self.w = w
         self.values = values
         self.inputs = array("i", inputs)
-        self.lows = array("d", lows)
-        self.highs = array("d", highs)
         self.outputs = array("i", outputs)
         self.max_substep = max_substep
         self.plan_h = 0.0
@@ -824,12 +820,6 @@ class ArmStepper:
             return 1
         values = self.values
         inputs = self.inputs
-        lows = self.lows
-        highs = self.highs
-        for i in range(6):
-            value = values[inputs[i]]
-            if not (lows[i] <= value <= highs[i]):
-                return 1
         if self.h != self.plan_h:
             n = int(math.ceil(self.h / self.max_substep - 1e-9))
             self.n = n if n > 1 else 1

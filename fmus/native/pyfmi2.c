@@ -745,6 +745,7 @@ typedef struct {
     unsigned char *kind;     /* per value reference: KIND_* */
     double *lo, *hi;         /* an input's range (finite) */
     size_t n;
+    size_t *inputs, n_inputs; /* the references of kind KIND_INPUT, ascending */
     int valid;               /* the array holds the slave's values: Step Mode after init */
     int stale;               /* the slave's attributes lag the array (inputs set there, or a
                               * step of ``fast``): pull before Python runs */
@@ -945,6 +946,7 @@ static void release_slave(Instance *in)
             py.DecRef(objs[k]);
     in->log_queue = in->slave = in->strings = NULL;
     free(in->values.kind);
+    free(in->values.inputs);
     free(in->values.lo);
     free(in->values.hi);
     memset(&in->values, 0, sizeof in->values);
@@ -1015,6 +1017,14 @@ static int attach_values(Instance *in)
              && k <= KIND_FEEDTHROUGH;
         if (ok)
             vals->kind[i] = (unsigned char)k;
+        if (ok && k == KIND_INPUT)
+            vals->n_inputs++;
+    }
+    if (ok && vals->n_inputs > 0) {
+        ok = (vals->inputs = calloc(vals->n_inputs, sizeof(size_t))) != NULL;
+        for (size_t i = 0, j = 0; ok && i < vals->n; i++)
+            if (vals->kind[i] == KIND_INPUT)
+                vals->inputs[j++] = i;
     }
     if (ok)
         ok = (vals->pull = py.GetAttrString(in->slave, "_fmi_pull")) != NULL;
@@ -1055,11 +1065,23 @@ static int pull_values(Instance *in, const char *where)
 /* A step without Python. After initialisation the binary asks a slave with a value array
  * for ``_fmi_stepper()``: ``None``, or a callable ``step(t, h)`` of the slave's compiled kernel
  * (``BackhoeSlave.compiled_step``) that takes the usual step on the array - the inputs read
- * from it, checked, the step taken, the outputs written to it - and returns 0, or changes
- * nothing and returns 1 for anything else (an input out of range or not finite, another step
- * size, a step that fails), when ``do_step`` runs as before with its clamps and messages. The
- * slave's attributes then lag the array until the next pull. A failure to ask is logged as a
- * warning (returns -1) and leaves every step to ``do_step``. GIL held. */
+ * from it, the step taken, the outputs written to it - and returns 0, or changes nothing and
+ * returns 1 for anything else (another step size, a step that fails), when ``do_step`` runs as
+ * before with its clamps and messages. The binary calls it only when every input lies inside
+ * its declared range (``inputs_in_range``: NaN and infinities are out), the one check of the
+ * steppers' inputs; otherwise ``do_step`` runs. The slave's attributes then lag the array
+ * until the next pull. A failure to ask is logged as a warning (returns -1) and leaves every
+ * step to ``do_step``. GIL held. */
+static int inputs_in_range(const Values *v)
+{
+    for (size_t k = 0; k < v->n_inputs; k++) {
+        size_t r = v->inputs[k];
+        if (!(v->lo[r] <= v->v[r] && v->v[r] <= v->hi[r]))
+            return 0;
+    }
+    return 1;
+}
+
 static int attach_fast(Instance *in)
 {
     Values *v = &in->values;
@@ -1854,7 +1876,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     if (!in_mode(in, "fmi2DoStep", ALLOW(MODE_STEP)))
         return fmi2Error;
     int gil = py.GILStateEnsure();
-    if (in->values.fast != NULL && in->values.valid) {
+    if (in->values.fast != NULL && in->values.valid && inputs_in_range(&in->values)) {
         PyObject *f[2] = {py.FloatFromDouble(currentCommunicationPoint),
                           py.FloatFromDouble(communicationStepSize)};
         PyObject *done = f[0] && f[1] ? py.Vectorcall(in->values.fast, f, 2, NULL) : NULL;
