@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import math
 
+from . import native as _native
 from .errors import InputRangeError
+from .kernels.mechanics import LOAD_CHAIN, LOAD_NONE, LOAD_PALLET
 from .parameters.mechanics import ChainParams, PalletParams
 
 _FMAX = 1.7976931348623157e308
@@ -41,12 +43,52 @@ def _check_tool(tool_x, tool_y, tool_vx, tool_vy):
 
 
 class NoLoad:
-    """No external load: zero force, no states."""
+    """No external load: zero force, no states.
+
+    Every load computes with the mechanics kernel (:mod:`components.kernels.mechanics`:
+    :func:`~components.kernels.mechanics.load_force_y`,
+    :func:`~components.kernels.mechanics.load_step_mean`) on its state in the kernel's record
+    (:class:`~components.kernels.mechanics.LoadState`), which the Payload FMU's compiled step
+    advances alike; ``native`` chooses the kernel's form (:mod:`components.native`, the same
+    numbers to the last bit).
+    """
+
+    kind_code = LOAD_NONE
+
+    def __init__(self, native: bool | None = None):
+        self._kernel = _native.kernels("mechanics", native)
+        self._c = self._kernel.LoadConstants(self.kind_code, *self._constants())
+        self._st = self._kernel.LoadState(*self._start())
+
+    def _constants(self) -> tuple:
+        """``LoadConstants`` after the kind: ``g, density, length, ground_y, mass, k, c, L0,
+        y_rest, ground_k, cg, ground_ramp, max_substep`` (those of other loads 0)."""
+        return (0.0,) * 12 + (1.0,)
+
+    def _start(self) -> tuple[float, float]:
+        return (0.0, 0.0)
+
+    @property
+    def kernel(self):
+        """The kernel module this load computes with (:mod:`components.kernels.mechanics`)."""
+        return self._kernel
+
+    @property
+    def constants(self):
+        """The load's :class:`~components.kernels.mechanics.LoadConstants`."""
+        return self._c
+
+    @property
+    def state_record(self):
+        """The kernel's record of the load's state
+        (:class:`~components.kernels.mechanics.LoadState`), shared with a
+        :class:`~components.kernels.mechanics.LoadStepper`."""
+        return self._st
 
     def force(self, tool_x, tool_y, tool_vx, tool_vy) -> tuple[float, float]:
-        """Tool-point force (N): always ``(0, 0)``."""
-        _check_tool(tool_x, tool_y, tool_vx, tool_vy)
-        return 0.0, 0.0
+        """Tool-point force (N, base frame)."""
+        _, ty, _, tvy = _check_tool(tool_x, tool_y, tool_vx, tool_vy)
+        return 0.0, self._kernel.load_force_y(self._c, self._st, ty, tvy)
 
     def step(self, h, tool_x, tool_y, tool_vx, tool_vy) -> None:
         """Nothing to advance."""
@@ -59,10 +101,21 @@ class NoLoad:
         divided by the step - the force a co-simulation master should hold on the mechanics'
         input (a load force sampled at the step start lags the motion by half a step).
         """
-        f0 = self.force(tool_x, tool_y, tool_vx, tool_vy)
-        self.step(h, tool_x, tool_y, tool_vx, tool_vy)
-        f1 = self.force(tool_x + tool_vx * h, tool_y + tool_vy * h, tool_vx, tool_vy)
-        return 0.5 * (f0[0] + f1[0]), 0.5 * (f0[1] + f1[1])
+        tx, ty, tvx, tvy = _check_tool(tool_x, tool_y, tool_vx, tool_vy)
+        self._check_step(h)
+        _check_tool(tx + tvx * h, ty + tvy * h, tvx, tvy)  # where the step ends
+        st = self._st
+        bad = self._kernel.load_step_mean(self._c, st, h, tx, ty, tvx, tvy)
+        if bad == 1:
+            raise FloatingPointError(f"pallet step produced a non-finite state "
+                                     f"({st.y_bad!r}, {st.v_bad!r})")
+        if bad:
+            raise FloatingPointError(f"{type(self).__name__}: the mean force over the step "
+                                     f"of {h!r} s is not finite")
+        return st.f_mean_x, st.f_mean_y
+
+    def _check_step(self, h) -> None:
+        """Check a step size (a load with its own states needs a positive one)."""
 
     def get_state(self) -> tuple:
         return ()
@@ -75,30 +128,31 @@ class NoLoad:
 class ChainLoad(NoLoad):
     """A heavy chain hanging from the tool point, its lower part lying on the ground.
 
-    Lifted length ``l = clip(tool_y - ground_y, 0, length)``; force ``(0, -density g l)``. The
-    lifted part hangs vertically below the tool and its kinetic energy is neglected
-    (quasi-static), so the force is conservative with potential
-    ``U = density g l^2/2`` (plus ``density g length (h - length)`` above full lift), the
-    potential energy of the lifted links.
+    Lifted length ``l = clip(tool_y - ground_y, 0, length)``; force ``(0, -density g l)``
+    (:func:`components.kernels.mechanics.chain_force`). The lifted part hangs vertically below
+    the tool and its kinetic energy is neglected (quasi-static), so the force is conservative
+    with potential ``U = density g l^2/2`` (plus ``density g length (h - length)`` above full
+    lift), the potential energy of the lifted links.
     """
 
-    def __init__(self, params: ChainParams | None = None):
+    kind_code = LOAD_CHAIN
+
+    def __init__(self, params: ChainParams | None = None, native: bool | None = None):
         self.params = params or ChainParams()
+        super().__init__(native)
+
+    def _constants(self) -> tuple:
+        p = self.params
+        return (p.g, p.density, p.length, p.ground_y) + (0.0,) * 8 + (1.0,)
 
     def lifted_length(self, tool_y: float) -> float:
         """Lifted chain length (m) for tool height ``tool_y`` (m, base frame)."""
         p = self.params
         return min(max(tool_y - p.ground_y, 0.0), p.length)
 
-    def force(self, tool_x, tool_y, tool_vx, tool_vy) -> tuple[float, float]:
-        """Tool-point force (N): the weight of the lifted chain, downwards."""
-        _, ty, _, _ = _check_tool(tool_x, tool_y, tool_vx, tool_vy)
-        return 0.0, self.vertical_force(ty)
-
     def vertical_force(self, tool_y: float) -> float:
         """The vertical tool-point force (N, <= 0) at the tool height ``tool_y``; unchecked."""
-        p = self.params
-        return -p.density * p.g * self.lifted_length(tool_y)
+        return self._kernel.chain_force(self._c, tool_y)
 
     def potential(self, tool_y: float) -> float:
         """Potential energy of the lifted chain (J), zero with the tool at or below ground."""
@@ -120,17 +174,29 @@ class PalletLoad(NoLoad):
     compressed by its weight). ``m dv/dt = T + N - m g`` with the leash tension ``T`` and the
     ground contact force ``N = max(0, k_g p - c_g min(p/ramp, 1) v)``, ``p = y_rest - y``: the
     pallet leaves the ground once the tension exceeds its weight and lands without bounce.
-    Both forces are continuous in the state.
+    Both forces are continuous in the state (:func:`components.kernels.mechanics.
+    pallet_tension`, :func:`~components.kernels.mechanics.pallet_ground`).
     """
 
-    def __init__(self, params: PalletParams | None = None, state=None):
+    kind_code = LOAD_PALLET
+
+    def __init__(self, params: PalletParams | None = None, state=None,
+                 native: bool | None = None):
         self.params = params or PalletParams()
         p = self.params
         self.y_rest = p.ground_y + p.eye_height
         self.y_static = self.y_rest - p.mass * p.g / p.ground_k
-        self._cg = 2.0 * p.ground_zeta * math.sqrt(p.ground_k * p.mass)
-        self._L0 = p.rest_length
-        self._y, self._v = (self.y_static, 0.0) if state is None else self._checked(state)
+        self._state0 = (self.y_static, 0.0) if state is None else self._checked(state)
+        super().__init__(native)
+
+    def _constants(self) -> tuple:
+        p = self.params
+        cg = 2.0 * p.ground_zeta * math.sqrt(p.ground_k * p.mass)
+        return (p.g, 0.0, 0.0, p.ground_y, p.mass, p.k, p.c, p.rest_length, self.y_rest,
+                p.ground_k, cg, p.ground_ramp, p.max_substep)
+
+    def _start(self) -> tuple[float, float]:
+        return self._state0
 
     # ---------------------------------------------------------------- states
     def _checked(self, state):
@@ -146,81 +212,57 @@ class PalletLoad(NoLoad):
 
     def get_state(self) -> tuple[float, float]:
         """``(y, v)`` of the pallet (m, m/s)."""
-        return self._y, self._v
+        return self._st.y, self._st.v
 
     def set_state(self, state) -> None:
         """Restore ``(y, v)``; checked."""
-        self._y, self._v = self._checked(state)
+        self._st.y, self._st.v = self._checked(state)
 
     @property
     def lifted(self) -> bool:
         """True when the pallet is off the ground."""
-        return self._y > self.y_rest
+        return self._st.y > self.y_rest
 
     # ---------------------------------------------------------------- physics
     def tension(self, tool_y: float, tool_vy: float, y: float, v: float) -> float:
         """Leash tension (N, >= 0) for tool and pallet heights/velocities."""
-        s = tool_y - y - self._L0
-        if s <= 0.0:
-            return 0.0
-        t = self.params.k * s + self.params.c * (tool_vy - v)
-        return t if t > 0.0 else 0.0
+        return self._kernel.pallet_tension(self._c, tool_y, tool_vy, y, v)
 
     def ground_force(self, y: float, v: float) -> float:
         """Ground contact force on the pallet (N, >= 0, upwards)."""
-        pen = self.y_rest - y
-        if pen <= 0.0:
-            return 0.0
-        p = self.params
-        c = self._cg if pen >= p.ground_ramp else self._cg * pen / p.ground_ramp
-        n = p.ground_k * pen - c * v
-        return n if n > 0.0 else 0.0
+        return self._kernel.pallet_ground(self._c, y, v)
 
     def rhs(self, state, tool_y: float, tool_vy: float) -> tuple[float, float]:
         """``(dy/dt, dv/dt)`` of the pallet (continuous in the state)."""
         y, v = state
-        p = self.params
-        return v, (self.tension(tool_y, tool_vy, y, v) + self.ground_force(y, v)) / p.mass - p.g
-
-    def force(self, tool_x, tool_y, tool_vx, tool_vy) -> tuple[float, float]:
-        """Tool-point force (N): the leash pulls the tool down with the tension."""
-        _, ty, _, tvy = _check_tool(tool_x, tool_y, tool_vx, tool_vy)
-        return 0.0, -self.tension(ty, tvy, self._y, self._v)
+        return v, self._kernel.pallet_accel(self._c, tool_y, tool_vy, y, v)
 
     def energy(self, tool_y: float) -> float:
         """Pallet kinetic + potential (height above O0) + leash and contact elastic energy (J)."""
         p = self.params
-        s = max(tool_y - self._y - self._L0, 0.0)
-        pen = max(self.y_rest - self._y, 0.0)
-        return (0.5 * p.mass * self._v ** 2 + p.mass * p.g * self._y + 0.5 * p.k * s * s
+        y, v = self.get_state()
+        s = max(tool_y - y - p.rest_length, 0.0)
+        pen = max(self.y_rest - y, 0.0)
+        return (0.5 * p.mass * v ** 2 + p.mass * p.g * y + 0.5 * p.k * s * s
                 + 0.5 * p.ground_k * pen * pen)
+
+    def _check_step(self, h) -> None:
+        if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0.0):
+            raise InputRangeError(f"pallet step size h = {h!r} s must be positive")
 
     def step(self, h, tool_x, tool_y, tool_vx, tool_vy) -> None:
         """Advance the pallet by ``h`` (s), the tool moving at constant velocity over the step.
 
         Fixed RK4 sub-steps of at most ``max_substep`` (the contact mode, 141 rad/s and
-        critically damped, is well inside RK4's stability region at 0.5 ms).
+        critically damped, is well inside RK4's stability region at 0.5 ms):
+        :func:`components.kernels.mechanics.load_advance`.
         """
         _, ty, _, tvy = _check_tool(tool_x, tool_y, tool_vx, tool_vy)
-        if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0.0):
-            raise InputRangeError(f"pallet step size h = {h!r} s must be positive")
-        n = max(1, math.ceil(h / self.params.max_substep - 1e-9))
-        hs = h / n
-        y, v = self._y, self._v
-        for k in range(n):
-            t = k * hs
-            y1 = ty + tvy * t
-            y2 = ty + tvy * (t + 0.5 * hs)
-            y3 = ty + tvy * (t + hs)
-            a1, b1 = self.rhs((y, v), y1, tvy)
-            a2, b2 = self.rhs((y + 0.5 * hs * a1, v + 0.5 * hs * b1), y2, tvy)
-            a3, b3 = self.rhs((y + 0.5 * hs * a2, v + 0.5 * hs * b2), y2, tvy)
-            a4, b4 = self.rhs((y + hs * a3, v + hs * b3), y3, tvy)
-            y += hs * (a1 + 2 * a2 + 2 * a3 + a4) / 6.0
-            v += hs * (b1 + 2 * b2 + 2 * b3 + b4) / 6.0
-        if not (math.isfinite(y) and math.isfinite(v)):
-            raise FloatingPointError(f"pallet step produced a non-finite state ({y!r}, {v!r})")
-        self._y, self._v = y, v
+        self._check_step(h)
+        st = self._st
+        if self._kernel.load_advance(self._c, st, h, ty, tvy):
+            raise FloatingPointError(f"pallet step produced a non-finite state "
+                                     f"({st.y_bad!r}, {st.v_bad!r})")
 
 
 _KINDS = {"none": NoLoad, "chain": ChainLoad, "pallet": PalletLoad}
@@ -228,8 +270,11 @@ _KINDS = {"none": NoLoad, "chain": ChainLoad, "pallet": PalletLoad}
 LOAD_KINDS = tuple(_KINDS)
 
 
-def make_load(kind: str, params=None):
-    """Load by name: ``"none"``, ``"chain"`` or ``"pallet"`` (the Payload FMU's parameter)."""
+def make_load(kind: str, params=None, native: bool | None = None):
+    """Load by name: ``"none"``, ``"chain"`` or ``"pallet"`` (the Payload FMU's parameter);
+    ``native`` as in :class:`NoLoad`."""
     if kind not in _KINDS:
         raise ValueError(f"unknown load kind {kind!r}; known: {', '.join(LOAD_KINDS)}")
-    return _KINDS[kind]() if kind == "none" else _KINDS[kind](params)
+    if kind == "none":
+        return NoLoad(native)
+    return _KINDS[kind](params, native=native)

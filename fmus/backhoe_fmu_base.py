@@ -648,6 +648,16 @@ class BackhoeSlave(Fmi2Slave):
         self._stepper, self._stepper_seen = stepper, stepper.steps
         return stepper.step
 
+    def _fmi_reader(self):
+        """For the binary, after :meth:`_fmi_stepper`: the compiled stepper's ``read()``, which
+        writes every output computed when read into the array (the binary calls it for a
+        read of one, with every input in its range), or ``None`` (:meth:`on_read` in Python)."""
+        computed = {self._fmi_vr[n] for n in self.computed_on_read}
+        if self._stepper is None or not computed or computed != {
+                vr for vr, kind in enumerate(self._fmi_kinds) if kind == 4}:
+            return None
+        return getattr(self._stepper, "read", None)
+
     def _fmi_pull(self) -> list:
         """The inputs from the binary's array into the attributes - and, after steps of the
         compiled stepper, the outputs and locals it wrote and the time; returns the inputs in

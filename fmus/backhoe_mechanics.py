@@ -131,12 +131,13 @@ class BackhoeMechanics(BackhoeSlave):
 
     def compiled_step(self):
         """The arm's step on the binary's array
-        (:class:`components.kernels.mechanics.ArmStepper`); ``f_hold_*`` stay computed when
-        read."""
+        (:class:`components.kernels.mechanics.ArmStepper`), and its read of ``f_hold_*``
+        (computed when read)."""
         where = self.stepper_indices(("f_boom", "f_dipper", "f_extender", "f_bucket", *_TOOL_F),
                                      _STATE_OUT)
+        _, reads = self.stepper_indices((), _HOLD)
         m = self.model
-        return m.kernel.ArmStepper(m.constants, m.work, self._fmi_values, *where,
+        return m.kernel.ArmStepper(m.constants, m.work, self._fmi_values, *where, reads,
                                    m.params.integration.max_substep)
 
     def _publish(self) -> None:

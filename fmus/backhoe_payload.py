@@ -84,6 +84,16 @@ class Payload(BackhoeSlave):
             h, self.tool_x, self.tool_y, self.tool_vx, self.tool_vy)
         self.f_x, self.f_y = self._force()
 
+    def compiled_step(self):
+        """The load's step on the binary's array
+        (:class:`components.kernels.mechanics.LoadStepper`), and its read of ``f_x, f_y``
+        (computed when read)."""
+        m = self.model
+        where = self.stepper_indices(("tool_x", "tool_y", "tool_vx", "tool_vy"),
+                                     ("f_mean_x", "f_mean_y"))
+        _, reads = self.stepper_indices((), ("f_x", "f_y"))
+        return m.kernel.LoadStepper(m.constants, m.state_record, self._fmi_values, *where, reads)
+
     def model_state(self):
         return None if self.model is None else self.model.get_state()
 

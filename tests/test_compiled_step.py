@@ -20,6 +20,7 @@ from fmus import DRIVE_TYPES
 from fmus.backhoe_controller import Controller
 from fmus.backhoe_hydraulic_power_unit import HydraulicPowerUnit
 from fmus.backhoe_mechanics import BackhoeMechanics
+from fmus.backhoe_payload import Payload
 from fmus.backhoe_trajectory import Trajectory
 from fmus.backhoe_valve_cylinder import BoomDrive, BucketDrive, DipperDrive, ExtenderDrive
 
@@ -27,19 +28,22 @@ DRIVES = {c.__name__: c for c in (BoomDrive, DipperDrive, ExtenderDrive, BucketD
 #: the FMU types with a compiled step
 STEPPED = {**DRIVES, "HydraulicPowerUnit": HydraulicPowerUnit,
            "BackhoeMechanics": BackhoeMechanics, "Trajectory": Trajectory,
-           **{f"Controller_{law}": Controller for law in ("p", "vff-pi-hp", "3smc")}}
+           **{f"Controller_{law}": Controller for law in ("p", "vff-pi-hp", "3smc")},
+           **{f"Payload_{kind}": Payload for kind in ("none", "chain", "pallet")}}
+#: the parameter that an FMU type's variant sets
+VARIANT = {Controller: "law", Payload: "kind"}
 H = 1e-3
 
 
-def _slave(cls, native, monkeypatch, law=None):
+def _slave(cls, native, monkeypatch, variant=None):
     monkeypatch.setenv("BACKHOE_NATIVE", "1" if native else "0")
     s = cls(instance_name=f"{cls.__name__}_{native}", resources=None)
     _, _, _, kinds, lows, highs = s._fmi_buffer_layout()
     s._test_ranges = [(vr, lows[vr], highs[vr]) for vr, kind in enumerate(kinds) if kind == 1]
     s.setup_experiment(0.0, None, None)
     s.enter_initialization_mode()
-    if law is not None:
-        s.law = law
+    if variant is not None:
+        setattr(s, VARIANT[cls], variant)
     s.exit_initialization_mode()
     assert getattr(s.model, "native", native_form(s.model.kernel)) is native
     return s
@@ -78,6 +82,9 @@ def _inputs(s, k):
         values = {n: f * (1.0 + 0.05 * math.sin(0.01 * k + i)) for i, (n, f)
                   in enumerate(zip(names, start, strict=True))}
         return {**values, "f_tool_x": 100.0 * math.sin(0.03 * k), "f_tool_y": -500.0}
+    if isinstance(s, Payload):             # the tool lifts the chain, then the pallet
+        ty = -0.6 + 0.5 * math.sin(0.004 * k)
+        return {"tool_x": 3.0, "tool_y": ty, "tool_vx": 0.1, "tool_vy": 2.0 * math.cos(0.004 * k)}
     if isinstance(s, Controller):          # the dipper tracks, the others drift a little
         x_ref = 0.3 + 0.1 * math.sin(0.005 * k)
         return {"x_ref": x_ref, "v_ref": 0.0005 * math.cos(0.005 * k),
@@ -97,12 +104,15 @@ def _inputs(s, k):
 @pytest.mark.parametrize("fmu_type", list(STEPPED))
 def test_the_stepper_takes_the_steps_of_do_step_to_the_last_bit(fmu_type, native,
                                                                 monkeypatch):
-    law = fmu_type.split("_")[1] if fmu_type.startswith("Controller_") else None
-    a = _slave(STEPPED[fmu_type], native, monkeypatch, law)
-    b = _slave(STEPPED[fmu_type], native, monkeypatch, law)
+    variant = fmu_type.split("_")[1] if "_" in fmu_type else None
+    a = _slave(STEPPED[fmu_type], native, monkeypatch, variant)
+    b = _slave(STEPPED[fmu_type], native, monkeypatch, variant)
     pump = fmu_type == "HydraulicPowerUnit"
     step = a._fmi_stepper()
     assert step is not None and b._fmi_stepper() is not None
+    read = a._fmi_reader()
+    computed = [vr for vr, kind in enumerate(a._fmi_kinds) if kind == 4]
+    assert (read is not None) is bool(computed)
     b._stepper = None          # b: every step through do_step
     taken = declined = 0
     t, saved = 0.0, None
@@ -136,12 +146,18 @@ def test_the_stepper_takes_the_steps_of_do_step_to_the_last_bit(fmu_type, native
             assert a.do_step(t, h)
         assert b.do_step(t, h)
         assert _served(a) == _served(b), k
+        if read is not None and _binary_step(a, lambda *_: read(), t, h) == 0:
+            # the binary's compiled read against the Python one (on_read)
+            assert [a._fmi_values[vr] for vr in computed] == list(b.get_real(computed)), k
         t += h
     assert taken > 550 and declined >= 2   # the first step, clamps, the new size, set point
     a._fmi_pull()                  # the attributes follow the array
     assert a.time == b.time
-    for name in a._outputs + a._inputs:
-        assert getattr(a, name) == getattr(b, name), name
+    for name in a._outputs + a._inputs:    # those computed when read: when they are read
+        if name not in a.computed_on_read:
+            assert getattr(a, name) == getattr(b, name), name
+    if computed:
+        assert a.get_real(computed) == b.get_real(computed)
     assert a.model_state() == b.model_state()
     if pump:
         assert a.model.params.p_cmd == a._stepper.c.pcmd == 180e5
@@ -225,24 +241,43 @@ def test_a_host_steps_inputs_out_of_range_through_do_step(fmu_type, name, value,
     assert (statuses[3] == "ok") is taken and messages
 
 
-def test_the_drive_stepper_is_what_a_host_steps(built, monkeypatch):
+HOSTED = {"DipperDrive": {"u": lambda k: 20.0 * math.sin(0.1 * k)},
+          "Payload": {"tool_y": lambda k: -0.5 + 0.4 * math.sin(0.05 * k),
+                      "tool_vy": lambda k: 0.02 * math.cos(0.05 * k)},
+          "BackhoeMechanics": {"f_tool_y": lambda k: -500.0 + 100.0 * math.sin(0.1 * k)},
+          "Controller": {"x_ref": lambda k: 0.3 + 0.01 * math.sin(0.1 * k)}}
+
+
+@pytest.mark.parametrize("fmu_type", list(HOSTED))
+def test_the_compiled_step_and_read_are_what_a_host_steps_and_reads(fmu_type, built,
+                                                                    monkeypatch):
     """Through the binary in fmpy: after the first step (do_step: it sets the step size) every
-    step of a drive is the compiled one; with every call in Python there is none."""
+    step is the compiled one, and every read of an output computed when read (the payload's
+    force, the arm's holding forces) is the compiled read, not ``on_read``; the values are
+    those of a session with every call in Python."""
+    path = built[DRIVE_TYPES["dipper"]] if fmu_type == "DipperDrive" else built[fmu_type]
+    seen = {}
     for python_values in (False, True):
         monkeypatch.setenv("BACKHOE_FMU_PYTHON_VALUES", "1" if python_values else "0")
-        name = f"dipper_{python_values}"
-        f = Fmu(built[DRIVE_TYPES["dipper"]], name)
+        name = f"{fmu_type}_{python_values}"
+        f = Fmu(path, name)
+        slave = next(o for o in gc.get_objects()
+                     if type(o).__name__ == fmu_type and getattr(o, "instance_name", "") == name)
+        on_read, reads = slave.on_read, []
+        slave.on_read = lambda vrs: (reads.append(vrs), on_read(vrs))
         f.init()
+        outputs = [v.name for v in f.md.modelVariables if v.causality == "output"]
+        got = []
         for k in range(50):
-            f.set(u=20.0 * math.sin(0.1 * k))
+            f.set(**{n: fn(k) for n, fn in HOSTED[fmu_type].items()})
             f.step(k * H, H)
-        slaves = [o for o in gc.get_objects()
-                  if type(o).__name__ == "DipperDrive" and getattr(o, "instance_name", "") == name]
-        assert len(slaves) == 1
-        stepper = slaves[0]._stepper
+            got.append(f.get(*outputs))
+        seen[python_values] = got
+        stepper = slave._stepper
         if python_values:
-            assert stepper is None
+            assert stepper is None and reads
         else:
             assert stepper is not None and stepper.steps == 49
-            assert f.get("x_v") == stepper.st.x_v != 0.0
+            assert not reads       # every read was served by the binary
         f.close()
+    assert seen[False] == seen[True]

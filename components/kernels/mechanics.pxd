@@ -194,7 +194,7 @@ cdef class ArmStepper:
     cdef public ArmConstants c
     cdef public ArmWork w
     cdef public double[::1] values
-    cdef public int[::1] inputs, outputs
+    cdef public int[::1] inputs, outputs, reads
     cdef public double max_substep, plan_h, hs
     cdef public int n
     cdef public double step_in, h, t
@@ -204,3 +204,55 @@ cdef class ArmStepper:
                    i=Py_ssize_t, n=int, w=ArmWork, x0=double, x1=double, x2=double, x3=double, v0=double,
                    v1=double, v2=double, v3=double, bad=int)
     cpdef int step(self, double t, double h) except -1
+
+    @cython.locals(values='double[::1]', w=ArmWork, reads='int[::1]', i=Py_ssize_t)
+    cpdef int read(self) except -1
+
+
+cdef class LoadConstants:
+    cdef public int kind
+    cdef public double g, density, length, ground_y, mass, k, c, L0, y_rest, ground_k, cg
+    cdef public double ground_ramp, max_substep
+
+
+cdef class LoadState:
+    cdef public double y, v, y_bad, v_bad, f_mean_x, f_mean_y
+
+
+@cython.locals(lifted=double)
+cpdef double chain_force(LoadConstants c, double tool_y)
+
+@cython.locals(s=double, t=double)
+cpdef double pallet_tension(LoadConstants c, double tool_y, double tool_vy, double y, double v)
+
+@cython.locals(pen=double, cd=double, n=double)
+cpdef double pallet_ground(LoadConstants c, double y, double v)
+
+cpdef double pallet_accel(LoadConstants c, double tool_y, double tool_vy, double y, double v)
+
+cpdef double load_force_y(LoadConstants c, LoadState st, double tool_y, double tool_vy)
+
+@cython.locals(n=int, hs=double, y=double, v=double, i=int, t=double, y1=double, y2=double,
+               y3=double, a1=double, a2=double, a3=double, a4=double, b1=double, b2=double,
+               b3=double, b4=double)
+cpdef int load_advance(LoadConstants c, LoadState st, double h, double ty,
+                       double tvy) except -1
+
+@cython.locals(y=double, v=double, f0=double, f1=double, f_mean_y=double)
+cpdef int load_step_mean(LoadConstants c, LoadState st, double h, double tx, double ty,
+                         double tvx, double tvy) except -1
+
+
+cdef class LoadStepper:
+    cdef public LoadConstants c
+    cdef public LoadState st
+    cdef public double[::1] values
+    cdef public int[::1] inputs, outputs, reads
+    cdef public double step_in, h, t
+    cdef public long steps
+
+    @cython.locals(values='double[::1]', inputs='int[::1]', st=LoadState)
+    cpdef int step(self, double t, double h) except -1
+
+    @cython.locals(values='double[::1]')
+    cpdef int read(self) except -1

@@ -794,17 +794,22 @@ class ArmStepper:
     (:class:`components.mechanics.Arm` keeps it there). The inputs are the four cylinder
     forces and the tool force ``x, y``; the outputs the 16 of :func:`outputs`, which must all
     be finite. A step is ``n = ceil(h / max_substep)`` ROS2 sub-steps (:func:`arm_step`).
+    ``read()`` writes the holding forces (:func:`holding`, computed when read: they depend
+    directly on the tool force) at ``reads`` and returns 0; the binary calls it, with every
+    input in its range, where a host reads them.
     """
 
-    def __init__(self, c, w, values, inputs, outputs, max_substep):
-        if len(inputs) != 6 or len(outputs) != 16:
-            raise ValueError(f"ArmStepper: needs the indices of 6 inputs and of 16 outputs, "
-                             f"got {len(inputs)} and {len(outputs)}")
+    def __init__(self, c, w, values, inputs, outputs, reads, max_substep):
+        if len(inputs) != 6 or len(outputs) != 16 or len(reads) != 4:
+            raise ValueError(f"ArmStepper: needs the indices of 6 inputs, of 16 outputs and "
+                             f"of the 4 read, got {len(inputs)}, {len(outputs)} and "
+                             f"{len(reads)}")
         self.c = c
         self.w = w
         self.values = values
         self.inputs = array("i", inputs)
         self.outputs = array("i", outputs)
+        self.reads = array("i", reads)
         self.max_substep = max_substep
         self.plan_h = 0.0
         self.n = 1
@@ -862,4 +867,214 @@ class ArmStepper:
             values[outputs[i]] = w.out[i]
         self.t = t
         self.steps += 1
+        return 0
+
+    def read(self):
+        """The holding forces at the present state under the tool force of the values into
+        the values at ``reads``; 0."""
+        values = self.values
+        w = self.w
+        w.fx = values[self.inputs[4]]
+        w.fy = values[self.inputs[5]]
+        holding(self.c, w)
+        reads = self.reads
+        for i in range(4):
+            values[reads[i]] = w.acc[i]
+        return 0
+
+
+# ---------------------------------------------------------------------------- the loads
+#: The loads' codes in :class:`LoadConstants` (``kind``): none, chain, pallet.
+LOAD_NONE, LOAD_CHAIN, LOAD_PALLET = 0, 1, 2
+
+
+class LoadConstants:
+    """The constants of a load on the tool point (:mod:`components.loads`): its ``kind``,
+    gravity ``g``; the chain's ``density``, ``length``, ``ground_y``; the pallet's ``mass``,
+    leash ``k, c`` and rest length ``L0``, the height ``y_rest`` where it stands, the ground
+    contact's ``ground_k``, damping ``cg`` and ramp, the longest RK4 sub-step."""
+
+    def __init__(self, kind, g, density, length, ground_y, mass, k, c, L0, y_rest, ground_k,
+                 cg, ground_ramp, max_substep):
+        self.kind = kind
+        self.g = g
+        self.density = density
+        self.length = length
+        self.ground_y = ground_y
+        self.mass = mass
+        self.k = k
+        self.c = c
+        self.L0 = L0
+        self.y_rest = y_rest
+        self.ground_k = ground_k
+        self.cg = cg
+        self.ground_ramp = ground_ramp
+        self.max_substep = max_substep
+
+
+class LoadState:
+    """A load's state: the pallet's eye height ``y`` and velocity ``v`` (a step that would
+    make them non-finite keeps them and leaves its result in ``y_bad, v_bad``), and the mean
+    force ``f_mean_x, f_mean_y`` of the last step (:func:`load_step_mean`)."""
+
+    def __init__(self, y, v):
+        self.y = y
+        self.v = v
+        self.y_bad = 0.0
+        self.v_bad = 0.0
+        self.f_mean_x = 0.0
+        self.f_mean_y = 0.0
+
+
+def chain_force(c, tool_y):
+    """The chain's vertical force on the tool (N, <= 0) at the tool height ``tool_y``: the
+    weight of the lifted length ``clip(tool_y - ground_y, 0, length)``."""
+    lifted = tool_y - c.ground_y
+    lifted = 0.0 if 0.0 > lifted else lifted        # Python's max(lifted, 0.0)
+    lifted = c.length if c.length < lifted else lifted
+    return -c.density * c.g * lifted
+
+
+def pallet_tension(c, tool_y, tool_vy, y, v):
+    """The leash tension (N, >= 0) between the tool at ``tool_y, tool_vy`` and the pallet at
+    ``y, v``: a spring-damper that only pulls."""
+    s = tool_y - y - c.L0
+    if s <= 0.0:
+        return 0.0
+    t = c.k * s + c.c * (tool_vy - v)
+    return t if t > 0.0 else 0.0
+
+
+def pallet_ground(c, y, v):
+    """The ground's force on the pallet (N, >= 0, upwards): a spring and a damper that ramps
+    in over the first ``ground_ramp`` of the compression."""
+    pen = c.y_rest - y
+    if pen <= 0.0:
+        return 0.0
+    cd = c.cg if pen >= c.ground_ramp else c.cg * pen / c.ground_ramp
+    n = c.ground_k * pen - cd * v
+    return n if n > 0.0 else 0.0
+
+
+def pallet_accel(c, tool_y, tool_vy, y, v):
+    """The pallet's acceleration (m/s^2): leash and ground forces over the mass, less g."""
+    return (pallet_tension(c, tool_y, tool_vy, y, v) + pallet_ground(c, y, v)) / c.mass - c.g
+
+
+def load_force_y(c, st, tool_y, tool_vy):
+    """The load's vertical force on the tool point (N; the horizontal one is 0)."""
+    if c.kind == LOAD_CHAIN:
+        return chain_force(c, tool_y)
+    if c.kind == LOAD_PALLET:
+        return -pallet_tension(c, tool_y, tool_vy, st.y, st.v)
+    return 0.0
+
+
+def load_advance(c, st, h, ty, tvy):
+    """Advance the pallet by ``h`` (s), the tool moving from ``ty`` at ``tvy``: fixed RK4
+    sub-steps of at most ``max_substep``. Returns 1 (the state kept, the result in ``y_bad,
+    v_bad``) when the new state is not finite, else 0; the other loads have no state."""
+    if c.kind != LOAD_PALLET:
+        return 0
+    n = int(math.ceil(h / c.max_substep - 1e-9))
+    n = n if n > 1 else 1
+    hs = h / n
+    y = st.y
+    v = st.v
+    for i in range(n):
+        t = i * hs
+        y1 = ty + tvy * t
+        y2 = ty + tvy * (t + 0.5 * hs)
+        y3 = ty + tvy * (t + hs)
+        a1 = v
+        b1 = pallet_accel(c, y1, tvy, y, v)
+        a2 = v + 0.5 * hs * b1
+        b2 = pallet_accel(c, y2, tvy, y + 0.5 * hs * a1, a2)
+        a3 = v + 0.5 * hs * b2
+        b3 = pallet_accel(c, y2, tvy, y + 0.5 * hs * a2, a3)
+        a4 = v + hs * b3
+        b4 = pallet_accel(c, y3, tvy, y + hs * a3, a4)
+        y += hs * (a1 + 2.0 * a2 + 2.0 * a3 + a4) / 6.0
+        v += hs * (b1 + 2.0 * b2 + 2.0 * b3 + b4) / 6.0
+    if not (math.isfinite(y) and math.isfinite(v)):
+        st.y_bad = y
+        st.v_bad = v
+        return 1
+    st.y = y
+    st.v = v
+    return 0
+
+
+def load_step_mean(c, st, h, tx, ty, tvx, tvy):
+    """A communication step of the load (:func:`load_advance`) with the mean force over it
+    into ``st.f_mean_x, f_mean_y``: the trapezoid of the forces at the start and at the end,
+    the tool moving on at its velocity (the impulse over the step, divided by it). Returns 0,
+    or changes nothing but ``y_bad, v_bad`` and returns 1 when the new state would not be
+    finite, 2 when the tool point at the end is not, 3 when the mean force is not."""
+    if not (math.isfinite(tx + tvx * h) and math.isfinite(ty + tvy * h)):
+        return 2
+    y = st.y
+    v = st.v
+    f0 = load_force_y(c, st, ty, tvy)
+    if load_advance(c, st, h, ty, tvy):
+        return 1
+    f1 = load_force_y(c, st, ty + tvy * h, tvy)
+    f_mean_y = 0.5 * (f0 + f1)
+    if not math.isfinite(f_mean_y):
+        st.y = y
+        st.v = v
+        return 3
+    st.f_mean_x = 0.5 * (0.0 + 0.0)
+    st.f_mean_y = f_mean_y
+    return 0
+
+
+class LoadStepper:
+    """The Payload FMU's step on the FMU binary's array of variable values
+    (:mod:`fmus.backhoe_payload`; the contract of
+    :class:`components.kernels.hydraulics.DriveStepper`): the inputs ``tool_x, tool_y,
+    tool_vx, tool_vy`` at ``inputs``, the outputs ``f_mean_x, f_mean_y`` at ``outputs``
+    (:func:`load_step_mean`); a step whose state would not be finite is declined.
+    ``read()`` writes the force ``f_x, f_y`` (computed when read: it depends directly on the
+    inputs) at ``reads`` and returns 0; the binary calls it, with every input in its range,
+    where a host reads them."""
+
+    def __init__(self, c, st, values, inputs, outputs, reads):
+        if len(inputs) != 4 or len(outputs) != 2 or len(reads) != 2:
+            raise ValueError(f"LoadStepper: needs the indices of 4 inputs, of 2 outputs and "
+                             f"of the 2 read, got {len(inputs)}, {len(outputs)} and "
+                             f"{len(reads)}")
+        self.c = c
+        self.st = st
+        self.values = values
+        self.inputs = array("i", inputs)
+        self.outputs = array("i", outputs)
+        self.reads = array("i", reads)
+        self.step_in = 0.0
+        self.h = 0.0
+        self.t = 0.0
+        self.steps = 0
+
+    def step(self, t, h):
+        """Take the step from ``t`` of ``h`` on the values (0), or decline it (1)."""
+        if h != self.step_in or self.h <= 0.0:
+            return 1
+        values = self.values
+        inputs = self.inputs
+        st = self.st
+        if load_step_mean(self.c, st, self.h, values[inputs[0]], values[inputs[1]],
+                          values[inputs[2]], values[inputs[3]]):
+            return 1
+        values[self.outputs[0]] = st.f_mean_x
+        values[self.outputs[1]] = st.f_mean_y
+        self.t = t
+        self.steps += 1
+        return 0
+
+    def read(self):
+        """The force on the tool point into the values at ``reads``; 0."""
+        values = self.values
+        values[self.reads[0]] = 0.0
+        values[self.reads[1]] = load_force_y(self.c, self.st, values[self.inputs[1]],
+                                             values[self.inputs[3]])
         return 0

@@ -750,6 +750,7 @@ typedef struct {
     int stale;               /* the slave's attributes lag the array (inputs set there, or a
                               * step of ``fast``): pull before Python runs */
     PyObject *fast;          /* the slave's compiled step, see "A step without Python" */
+    PyObject *read;          /* its compiled read of the KIND_FEEDTHROUGH outputs, or NULL */
 } Values;
 
 typedef struct {
@@ -940,8 +941,8 @@ static void release_slave(Instance *in)
         in->method[i] = NULL;
     }
     PyObject *objs[] = {in->log_queue, in->slave, in->strings, in->values.array,
-                        in->values.pull, in->values.fast};
-    for (size_t k = 0; k < 6; k++)
+                        in->values.pull, in->values.fast, in->values.read};
+    for (size_t k = 0; k < 7; k++)
         if (objs[k])
             py.DecRef(objs[k]);
     in->log_queue = in->slave = in->strings = NULL;
@@ -1071,7 +1072,13 @@ static int pull_values(Instance *in, const char *where)
  * its declared range (``inputs_in_range``: NaN and infinities are out), the one check of the
  * steppers' inputs; otherwise ``do_step`` runs. The slave's attributes then lag the array
  * until the next pull. A failure to ask is logged as a warning (returns -1) and leaves every
- * step to ``do_step``. GIL held. */
+ * step to ``do_step``. GIL held.
+ *
+ * The same slave may offer ``_fmi_reader()``: ``None``, or a callable ``read()`` of its kernel
+ * that writes every output computed when read (KIND_FEEDTHROUGH: it depends directly on
+ * inputs) into the array from the inputs there and the state, returning 0. fmi2GetReal of such
+ * an output then calls it - with every input in its range; otherwise, or when it returns 1,
+ * the read goes to Python (``on_read``) as before. */
 static int inputs_in_range(const Values *v)
 {
     for (size_t k = 0; k < v->n_inputs; k++) {
@@ -1082,15 +1089,13 @@ static int inputs_in_range(const Values *v)
     return 1;
 }
 
-static int attach_fast(Instance *in)
+/* ``slave.<method>()`` into ``*slot`` (NULL for None or no such method); -1 logged. */
+static int ask_slave(Instance *in, const char *method, PyObject **slot, const char *what)
 {
-    Values *v = &in->values;
-    if (v->fast != NULL)
-        py.DecRef(v->fast);
-    v->fast = NULL;
-    if (!v->valid)
-        return 0;
-    PyObject *fn = py.GetAttrString(in->slave, "_fmi_stepper");
+    if (*slot != NULL)
+        py.DecRef(*slot);
+    *slot = NULL;
+    PyObject *fn = py.GetAttrString(in->slave, method);
     if (fn == NULL) {
         py.ErrClear();
         return 0;
@@ -1098,15 +1103,48 @@ static int attach_fast(Instance *in)
     PyObject *r = py.CallNoArgs(fn);
     py.DecRef(fn);
     if (r == NULL) {
-        py_failed(in, "fmi2ExitInitializationMode: the slave's compiled step (every step "
-                      "runs do_step)", fmi2Warning);
+        py_failed(in, what, fmi2Warning);
         return -1;
     }
     if (r == py.None)
         py.DecRef(r);
     else
-        v->fast = r;
+        *slot = r;
     return 0;
+}
+
+static int attach_fast(Instance *in)
+{
+    Values *v = &in->values;
+    if (!v->valid)
+        return 0;
+    int a = ask_slave(in, "_fmi_stepper", &v->fast, "fmi2ExitInitializationMode: the "
+                      "slave's compiled step (every step runs do_step)");
+    int b = ask_slave(in, "_fmi_reader", &v->read, "fmi2ExitInitializationMode: the "
+                      "slave's compiled read (every read of an output computed when read "
+                      "runs in Python)");
+    return a != 0 || b != 0 ? -1 : 0;
+}
+
+/* The compiled read of the KIND_FEEDTHROUGH outputs into the array: 1 done, 0 not (no
+ * reader, an input out of range, or it declined), -1 failed (logged). */
+static int read_computed(Instance *in)
+{
+    Values *v = &in->values;
+    if (v->read == NULL || !inputs_in_range(v))
+        return 0;
+    int gil = py.GILStateEnsure();
+    PyObject *r = py.CallNoArgs(v->read);
+    long declined = r ? py.LongAsLong(r) : -1;
+    if (r)
+        py.DecRef(r);
+    int out = declined == 0 ? 1 : 0;
+    if (declined == -1 && py.ErrOccurred()) {
+        finish(in, py_failed(in, "fmi2GetReal", fmi2Error));
+        out = -1;
+    }
+    py.GILStateRelease(gil);
+    return out;
 }
 
 /* Create the slave object from the class (GIL held); 0 on success, logged otherwise. */
@@ -1615,11 +1653,17 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     const Values *v = in ? &in->values : NULL;
     if (v && v->valid && in->mode == MODE_STEP && vr && value) {
         size_t i = 0;
-        for (; i < nvr && vr[i] < v->n && v->kind[vr[i]] != KIND_NONE
-               && v->kind[vr[i]] != KIND_FEEDTHROUGH; i++)
-            value[i] = v->v[vr[i]];
-        if (i == nvr)
+        int computed = 0; /* an output computed when read is among them */
+        for (; i < nvr && vr[i] < v->n && v->kind[vr[i]] != KIND_NONE; i++)
+            computed |= v->kind[vr[i]] == KIND_FEEDTHROUGH;
+        int fresh = i == nvr && computed ? read_computed(in) : 1;
+        if (fresh < 0)
+            return fmi2Error;
+        if (i == nvr && fresh) {
+            for (i = 0; i < nvr; i++)
+                value[i] = v->v[vr[i]];
             return fmi2OK; /* no Python */
+        }
     }
     return get_values(c, M_GET_REAL, "fmi2GetReal", vr, nvr, conv_real, value);
 }
