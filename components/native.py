@@ -40,6 +40,7 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from types import ModuleType
 
@@ -147,15 +148,15 @@ def _check_toolchain() -> list[str]:
 
 def compile_kernels(dest: Path, extra_flags: tuple[str, ...] = ()) -> list[Path]:
     """Generate C from every kernel with Cython and compile it into ``dest/<kernel>.abi3.so``
-    (each file replaced atomically); returns the paths.
+    (each file replaced atomically); returns the paths. The kernels compile side by side, one
+    per core (each is a Cython run and a C compile of its own).
 
     Raises :class:`RuntimeError` naming what is missing, or Cython's or the compiler's
-    complaint.
+    complaint (of the first kernel in :data:`KERNELS` that failed).
     """
     cc = _check_toolchain()
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    out = []
     with tempfile.TemporaryDirectory(prefix="backhoe_kernels_") as tmp:
         # the package layout, so that Cython names the modules components.kernels.<kernel>
         pkg = Path(tmp) / "components" / "kernels"
@@ -165,28 +166,38 @@ def compile_kernels(dest: Path, extra_flags: tuple[str, ...] = ()) -> list[Path]
         for name in KERNELS:
             for ext in (".py", ".pxd"):
                 shutil.copyfile(SOURCES / f"{name}{ext}", pkg / f"{name}{ext}")
-            c_file = pkg / f"{name}.c"
-            cmd = [sys.executable, "-m", "cython", *CYTHON_FLAGS, str(pkg / f"{name}.py"),
-                   "-o", str(c_file)]
-            proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
-            if proc.returncode != 0:
-                raise RuntimeError(f"Cython failed on kernels/{name}.py ({' '.join(cmd)}):\n"
-                                   f"{(proc.stderr or proc.stdout).strip()}")
-            target = dest / f"{name}{SUFFIX}"
-            fd, part = tempfile.mkstemp(prefix=f".{name}-", suffix=".so", dir=dest)
-            os.close(fd)
-            try:
-                cmd = [*cc, *CFLAGS, *extra_flags, str(c_file), "-o", part, "-lm"]
-                proc = subprocess.run(cmd, capture_output=True, text=True)
-                if proc.returncode != 0:
-                    raise RuntimeError(f"compiling kernels/{name}.py's C failed "
-                                       f"({' '.join(cmd)}):\n{proc.stderr.strip()}")
-                os.replace(part, target)
-            finally:
-                if os.path.exists(part):
-                    os.unlink(part)
-            out.append(target)
-    return out
+        workers = min(len(KERNELS), os.cpu_count() or 1)
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            jobs = [pool.submit(_compile_one, name, Path(tmp), dest, cc, extra_flags)
+                    for name in KERNELS]
+            return [job.result() for job in jobs]
+
+
+def _compile_one(name: str, tmp: Path, dest: Path, cc: list[str],
+                 extra_flags: tuple[str, ...]) -> Path:
+    """Cython and the C compiler for the kernel ``name`` copied into ``tmp``."""
+    pkg = tmp / "components" / "kernels"
+    c_file = pkg / f"{name}.c"
+    cmd = [sys.executable, "-m", "cython", *CYTHON_FLAGS, str(pkg / f"{name}.py"),
+           "-o", str(c_file)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
+    if proc.returncode != 0:
+        raise RuntimeError(f"Cython failed on kernels/{name}.py ({' '.join(cmd)}):\n"
+                           f"{(proc.stderr or proc.stdout).strip()}")
+    target = dest / f"{name}{SUFFIX}"
+    fd, part = tempfile.mkstemp(prefix=f".{name}-", suffix=".so", dir=dest)
+    os.close(fd)
+    try:
+        cmd = [*cc, *CFLAGS, *extra_flags, str(c_file), "-o", part, "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"compiling kernels/{name}.py's C failed "
+                               f"({' '.join(cmd)}):\n{proc.stderr.strip()}")
+        os.replace(part, target)
+    finally:
+        if os.path.exists(part):
+            os.unlink(part)
+    return target
 
 
 def open_module(name: str, path: Path) -> ModuleType:

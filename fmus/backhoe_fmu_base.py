@@ -205,6 +205,8 @@ class BackhoeSlave(Fmi2Slave):
         self._step_in, self._step_on_grid = None, None   # the last step size and its grid value
         self._stepper = None      # the compiled step the binary calls (_fmi_stepper)
         self._stepper_seen = 0    # its count of steps when the attributes last followed it
+        self._reader = None       # the stepper whose read() the binary calls (_fmi_reader)
+        self._reads_seen = 0      # its count of reads when the attributes last followed it
         self.time = 0.0
 
     # ------------------------------------------------------------------ declaration
@@ -613,6 +615,11 @@ class BackhoeSlave(Fmi2Slave):
         self._fmi_set_stepped = tuple(
             (lo, hi, _setter(table[vr] for vr in range(lo, hi)))
             for lo, hi, _ in _runs(table, [vr for vr in vrs if kinds[vr] == 2]))
+        # after compiled reads the attributes of the outputs computed when read follow the
+        # array too: "the last value served" (on_read keeps it for inputs it cannot use)
+        self._fmi_set_computed = tuple(
+            (lo, hi, _setter(table[vr] for vr in range(lo, hi)))
+            for lo, hi, _ in _runs(table, [vr for vr in vrs if kinds[vr] == 4]))
         self._fmi_all = _runs(table, vrs)
         self._fmi_vr = {name: vr for vr, name in table.items()}
         self._fmi_set_inputs = _setter(table[vr] for vr in inputs)
@@ -651,12 +658,18 @@ class BackhoeSlave(Fmi2Slave):
     def _fmi_reader(self):
         """For the binary, after :meth:`_fmi_stepper`: the compiled stepper's ``read()``, which
         writes every output computed when read into the array (the binary calls it for a
-        read of one, with every input in its range), or ``None`` (:meth:`on_read` in Python)."""
+        read of one, with every input in its range), or ``None`` (:meth:`on_read` in Python).
+        The attributes of those outputs follow the array at the next :meth:`_fmi_pull` (the
+        binary pulls after a compiled read)."""
+        self._reader = None
         computed = {self._fmi_vr[n] for n in self.computed_on_read}
         if self._stepper is None or not computed or computed != {
                 vr for vr, kind in enumerate(self._fmi_kinds) if kind == 4}:
             return None
-        return getattr(self._stepper, "read", None)
+        read = getattr(self._stepper, "read", None)
+        if read is not None:
+            self._reader, self._reads_seen = self._stepper, self._stepper.read_count
+        return read
 
     def _fmi_pull(self) -> list:
         """The inputs from the binary's array into the attributes - and, after steps of the
@@ -675,6 +688,10 @@ class BackhoeSlave(Fmi2Slave):
                 put(self.__dict__, values[lo:hi].tolist())
             self.time = on_grid(on_grid(stepper.t) + stepper.h)
             self._stepper_seen = stepper.steps
+        if self._reader is not None and self._reader.read_count != self._reads_seen:
+            for lo, hi, put in self._fmi_set_computed:
+                put(self.__dict__, values[lo:hi].tolist())
+            self._reads_seen = self._reader.read_count
         return got if self._fmi_inputs_in_order else list(self._read_inputs(self))
 
     def _fmi_publish(self, outputs) -> None:

@@ -263,8 +263,9 @@ def test_the_compiled_step_and_read_are_what_a_host_steps_and_reads(fmu_type, bu
         f = Fmu(path, name)
         slave = next(o for o in gc.get_objects()
                      if type(o).__name__ == fmu_type and getattr(o, "instance_name", "") == name)
-        on_read, reads = slave.on_read, []
-        slave.on_read = lambda vrs: (reads.append(vrs), on_read(vrs))
+        reads = []
+        slave.on_read = lambda vrs, on_read=slave.on_read, reads=reads: (reads.append(vrs),
+                                                                         on_read(vrs))
         f.init()
         outputs = [v.name for v in f.md.modelVariables if v.causality == "output"]
         got = []

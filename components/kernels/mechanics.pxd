@@ -195,6 +195,7 @@ cdef class ArmStepper:
     cdef public ArmWork w
     cdef public double[::1] values
     cdef public int[::1] inputs, outputs, reads
+    cdef public long read_count
     cdef public double max_substep, plan_h, hs
     cdef public int n
     cdef public double step_in, h, t
@@ -248,6 +249,7 @@ cdef class LoadStepper:
     cdef public LoadState st
     cdef public double[::1] values
     cdef public int[::1] inputs, outputs, reads
+    cdef public long read_count
     cdef public double step_in, h, t
     cdef public long steps
 

@@ -1,4 +1,5 @@
-"""Mechanics kernels: the arm's joint maps, dynamic terms, friction, end stops and ROS2 step.
+"""Mechanics kernels: the arm's joint maps, dynamic terms, friction, end stops and ROS2 step;
+the loads on the tool point.
 
 The physics and its readings are documented where the components are:
 :mod:`components.mechanics.kinematics` (stroke-to-joint maps, the bucket chain and its jets,
@@ -10,7 +11,9 @@ W-method with the stiff parts implicit). This module holds their arithmetic once
 
 Cylinder order: boom, dipper, extender, bucket. The records: :class:`ArmConstants` (every
 constant), :class:`Terms` (the dynamic terms of one state) and :class:`ArmWork` (the state,
-the held forces, the outputs and the work arrays of a step).
+the held forces, the outputs and the work arrays of a step); for the loads of
+:mod:`components.loads` (the chain's weight, the pallet on its leash), :class:`LoadConstants`
+and :class:`LoadState`.
 """
 
 import math
@@ -795,8 +798,8 @@ class ArmStepper:
     forces and the tool force ``x, y``; the outputs the 16 of :func:`outputs`, which must all
     be finite. A step is ``n = ceil(h / max_substep)`` ROS2 sub-steps (:func:`arm_step`).
     ``read()`` writes the holding forces (:func:`holding`, computed when read: they depend
-    directly on the tool force) at ``reads`` and returns 0; the binary calls it, with every
-    input in its range, where a host reads them.
+    directly on the tool force) at ``reads``, counts itself in ``read_count`` and returns 0;
+    the binary calls it, with every input in its range, where a host reads them.
     """
 
     def __init__(self, c, w, values, inputs, outputs, reads, max_substep):
@@ -810,6 +813,7 @@ class ArmStepper:
         self.inputs = array("i", inputs)
         self.outputs = array("i", outputs)
         self.reads = array("i", reads)
+        self.read_count = 0
         self.max_substep = max_substep
         self.plan_h = 0.0
         self.n = 1
@@ -880,6 +884,7 @@ class ArmStepper:
         reads = self.reads
         for i in range(4):
             values[reads[i]] = w.acc[i]
+        self.read_count += 1
         return 0
 
 
@@ -1036,8 +1041,8 @@ class LoadStepper:
     tool_vx, tool_vy`` at ``inputs``, the outputs ``f_mean_x, f_mean_y`` at ``outputs``
     (:func:`load_step_mean`); a step whose state would not be finite is declined.
     ``read()`` writes the force ``f_x, f_y`` (computed when read: it depends directly on the
-    inputs) at ``reads`` and returns 0; the binary calls it, with every input in its range,
-    where a host reads them."""
+    inputs) at ``reads``, counts itself in ``read_count`` and returns 0; the binary calls it,
+    with every input in its range, where a host reads them."""
 
     def __init__(self, c, st, values, inputs, outputs, reads):
         if len(inputs) != 4 or len(outputs) != 2 or len(reads) != 2:
@@ -1050,6 +1055,7 @@ class LoadStepper:
         self.inputs = array("i", inputs)
         self.outputs = array("i", outputs)
         self.reads = array("i", reads)
+        self.read_count = 0
         self.step_in = 0.0
         self.h = 0.0
         self.t = 0.0
@@ -1077,4 +1083,5 @@ class LoadStepper:
         values[self.reads[0]] = 0.0
         values[self.reads[1]] = load_force_y(self.c, self.st, values[self.inputs[1]],
                                              values[self.inputs[3]])
+        self.read_count += 1
         return 0

@@ -40,7 +40,7 @@ from fmus.packaging import (
 )
 
 from . import system as backhoe
-from .ssp import DEFAULT_SSD, model_descriptions, write_ssd, write_ssp
+from .ssp import ARCHIVE_LAYOUT, DEFAULT_SSD, model_descriptions, write_ssd, write_ssp
 
 SSP_NAME = f"{backhoe.SYSTEM_NAME}.ssp"
 MANIFEST = ".build-manifest.json"
@@ -283,7 +283,7 @@ def _build_set(out, wrappers: dict[str, tuple[Path, tuple[Path, ...]]], force: b
                 manifest_file.write_text(json.dumps(manifest, indent=2))
                 say(f"built      {target}")
         ssds = system_files(paths, parameters)
-        h = hashlib.sha256()
+        h = hashlib.sha256(f"archive layout {ARCHIVE_LAYOUT}".encode())
         for name in sorted(ssds):
             h.update(name.encode())
             h.update(ssds[name])

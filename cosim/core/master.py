@@ -252,13 +252,15 @@ class Execution:
         if self._workdir is None:
             self._own_workdir = Path(tempfile.mkdtemp(prefix="backhoe_fmus_"))
         root = self._workdir or self._own_workdir
+        shared: dict = {}    # the files unpacked so far, which the next FMUs may share
         for index, name in enumerate(self.order):
             spec = self.fmus[name]
             key = str(spec.path)
             if key not in self.unpacked:
                 dest = root / f"{len(self.unpacked)}_{spec.path.stem}"
                 try:
-                    self.unpacked[key] = safe_extract(spec.path, dest, f"FMU of {name}")
+                    self.unpacked[key] = safe_extract(spec.path, dest, f"FMU of {name}",
+                                                      unpacked=shared)
                 except (SystemDescriptionError, OSError) as exc:
                     raise CosimError(f"{name}: {exc}", name, self.time) from None
             try:

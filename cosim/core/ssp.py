@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import atexit
 import math
+import os
 import shutil
 import tempfile
 import zipfile
@@ -151,8 +152,14 @@ MAX_MEMBER_BYTES = 256 * 2**20
 MAX_ARCHIVE_BYTES = 1024 * 2**20
 
 
+#: Members at least this large (bytes) that an earlier :func:`safe_extract` of the same
+#: ``unpacked`` table already wrote are copied from there instead of inflated again.
+SHARED_MEMBER_BYTES = 16384
+
+
 def safe_extract(archive: Path, dest: Path, what: str = "archive",
-                 max_member: int | None = None, max_total: int | None = None) -> Path:
+                 max_member: int | None = None, max_total: int | None = None,
+                 unpacked: dict | None = None) -> Path:
     """Unpack ``archive`` into ``dest`` with every check a hostile file needs.
 
     Refused, naming ``what``, the file and the member, before anything is written: a member
@@ -160,6 +167,12 @@ def safe_extract(archive: Path, dest: Path, what: str = "archive",
     ``max_member`` or a declared total above ``max_total``; while writing: more bytes than
     declared (the CRC check of :mod:`zipfile` catches a lying header) or more than the limit.
     A corrupt archive is a :class:`SystemDescriptionError` too.
+
+    ``unpacked`` (a dict the caller keeps over several archives: the FMUs of one system, which
+    share their runtime) records the files written by size and CRC-32; a later member of at
+    least :data:`SHARED_MEMBER_BYTES` with the same size and CRC-32 is copied from that file,
+    and the copy's CRC-32 checked as :mod:`zipfile` checks an inflated member's (a mismatch
+    inflates it after all).
     """
     max_member = MAX_MEMBER_BYTES if max_member is None else max_member
     max_total = MAX_ARCHIVE_BYTES if max_total is None else max_total
@@ -183,12 +196,21 @@ def safe_extract(archive: Path, dest: Path, what: str = "archive",
                 raise SystemDescriptionError(f"{what} {archive}: unpacks to {total} bytes, more "
                                              f"than the limit of {max_total}")
             dest.mkdir(parents=True, exist_ok=True)
+            root = str(dest)
+            made = {root}                      # the folders there are (one mkdir each)
             for info in infos:
-                target = dest / info.filename
+                target = os.path.join(root, *PurePosixPath(info.filename).parts)
+                folder = target if info.is_dir() else os.path.dirname(target)
+                if folder not in made:
+                    os.makedirs(folder, exist_ok=True)
+                    made.add(folder)
                 if info.is_dir():
-                    target.mkdir(parents=True, exist_ok=True)
                     continue
-                target.parent.mkdir(parents=True, exist_ok=True)
+                key = (info.file_size, info.CRC)
+                shared = (unpacked.get(key) if unpacked is not None
+                          and info.file_size >= SHARED_MEMBER_BYTES else None)
+                if shared is not None and _copied(shared, target, info.CRC):
+                    continue
                 written = 0
                 with z.open(info) as src, open(target, "wb") as out:
                     while chunk := src.read(1 << 20):
@@ -198,10 +220,23 @@ def safe_extract(archive: Path, dest: Path, what: str = "archive",
                                 f"{what} {archive}: member {info.filename!r} holds more than "
                                 f"its declared {info.file_size} bytes")
                         out.write(chunk)
+                if unpacked is not None and info.file_size >= SHARED_MEMBER_BYTES:
+                    unpacked.setdefault(key, target)
     except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
         raise SystemDescriptionError(f"{what} {archive} is not a valid zip archive: {exc}") \
             from None
     return dest
+
+
+def _copied(source: str, target: str, crc: int) -> bool:
+    """Copy ``source`` to ``target`` (a file unpacked before); whether the copy has the
+    CRC-32 ``crc`` (else it is removed)."""
+    shutil.copyfile(source, target)
+    with open(target, "rb") as f:
+        ok = zlib.crc32(f.read()) == crc
+    if not ok:
+        os.unlink(target)
+    return ok
 
 
 def _validate(root, source: Path) -> None:
@@ -699,6 +734,11 @@ def write_ssd(name: str, instances: list[InstanceSpec], connections: list[Connec
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root, encoding="utf-8")
 
 
+#: The layout of the archives :func:`write_ssp` writes (part of the build's digest of the
+#: system: a new layout rebuilds the archive); 2: the FMUs stored, not deflated again.
+ARCHIVE_LAYOUT = 2
+
+
 def write_ssp(dest: Path, ssds: dict[str, bytes], fmu_paths: dict[str, Path],
               folder: Path | None = None) -> Path:
     """Write the archive ``dest`` with the files ``ssds`` at its root (``SystemStructure.ssd``,
@@ -712,7 +752,8 @@ def write_ssp(dest: Path, ssds: dict[str, bytes], fmu_paths: dict[str, Path],
         for name, data in ssds.items():
             z.writestr(name, data)
         for fmu_type, path in fmu_paths.items():
-            z.write(path, f"resources/{fmu_type}.fmu")
+            # an FMU is a compressed archive already: stored, it unpacks without inflating
+            z.write(path, f"resources/{fmu_type}.fmu", compress_type=zipfile.ZIP_STORED)
     tmp.replace(dest)
     if folder is not None:
         folder = Path(folder)

@@ -1078,7 +1078,8 @@ static int pull_values(Instance *in, const char *where)
  * that writes every output computed when read (KIND_FEEDTHROUGH: it depends directly on
  * inputs) into the array from the inputs there and the state, returning 0. fmi2GetReal of such
  * an output then calls it - with every input in its range; otherwise, or when it returns 1,
- * the read goes to Python (``on_read``) as before. */
+ * the read goes to Python (``on_read``) as before. After a compiled read the slave's
+ * attributes of those outputs lag the array until the next pull. */
 static int inputs_in_range(const Values *v)
 {
     for (size_t k = 0; k < v->n_inputs; k++) {
@@ -1139,6 +1140,8 @@ static int read_computed(Instance *in)
     if (r)
         py.DecRef(r);
     int out = declined == 0 ? 1 : 0;
+    if (out)
+        v->stale = 1; /* the attributes of these outputs follow the array at the next pull */
     if (declined == -1 && py.ErrOccurred()) {
         finish(in, py_failed(in, "fmi2GetReal", fmi2Error));
         out = -1;
