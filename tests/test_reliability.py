@@ -265,6 +265,38 @@ def test_a_zip_bomb_is_refused_before_anything_is_written(tmp_path):
         safe_extract(under, tmp_path / "d")
 
 
+def test_archives_of_one_system_share_only_members_with_the_same_compressed_bytes(
+        tmp_path, monkeypatch):
+    """The FMUs of a system unpacked with one table: a large member whose compressed bytes an
+    earlier archive had is copied, not inflated again; one of the same size and name but other
+    bytes, a small one, and a member the first archive lacked are inflated; each file holds
+    its own archive's bytes."""
+    import random
+
+    rng = random.Random(7)
+    shared = bytes(rng.getrandbits(8) for _ in range(40_000))
+    other = bytes(rng.getrandbits(8) for _ in range(40_000))
+    a = _zip(tmp_path / "a.fmu", {"lib.so": shared, "data.bin": shared[::-1], "x": b"small"})
+    b = _zip(tmp_path / "b.fmu", {"lib.so": shared, "data.bin": other, "x": b"small",
+                                  "new.bin": other[::-1]})
+    inflated = []
+    opened = zipfile.ZipFile.open
+
+    def counting(self, name, *args, **kwargs):
+        inflated.append((Path(self.filename).name, getattr(name, "filename", name)))
+        return opened(self, name, *args, **kwargs)
+
+    monkeypatch.setattr(zipfile.ZipFile, "open", counting)
+    table: dict = {}
+    safe_extract(a, tmp_path / "ua", unpacked=table)
+    safe_extract(b, tmp_path / "ub", unpacked=table)
+    assert sorted(n for f, n in inflated if f == "b.fmu") == ["data.bin", "new.bin", "x"]
+    assert (tmp_path / "ub" / "lib.so").read_bytes() == shared
+    assert (tmp_path / "ub" / "data.bin").read_bytes() == other
+    assert (tmp_path / "ua" / "data.bin").read_bytes() == shared[::-1]
+    assert (tmp_path / "ub" / "new.bin").read_bytes() == other[::-1]
+
+
 def test_a_corrupt_fmu_is_named_by_its_instance(built, tmp_path):
     bad = tmp_path / "Payload.fmu"
     data = bytearray(built["Payload"].read_bytes())

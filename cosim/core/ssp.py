@@ -28,9 +28,11 @@ Annotations this project writes and reads (other tools ignore them):
 from __future__ import annotations
 
 import atexit
+import hashlib
 import math
 import os
 import shutil
+import struct
 import tempfile
 import zipfile
 import zlib
@@ -169,16 +171,16 @@ def safe_extract(archive: Path, dest: Path, what: str = "archive",
     A corrupt archive is a :class:`SystemDescriptionError` too.
 
     ``unpacked`` (a dict the caller keeps over several archives: the FMUs of one system, which
-    share their runtime) records the files written by size and CRC-32; a later member of at
-    least :data:`SHARED_MEMBER_BYTES` with the same size and CRC-32 is copied from that file,
-    and the copy's CRC-32 checked as :mod:`zipfile` checks an inflated member's (a mismatch
-    inflates it after all).
+    share their runtime) records the files written by the digest of their compressed bytes; a
+    later member of at least :data:`SHARED_MEMBER_BYTES` whose compressed bytes (and method,
+    sizes and CRC-32) are the same is copied from that file instead of inflated again: the same
+    compressed bytes inflate to the same file.
     """
     max_member = MAX_MEMBER_BYTES if max_member is None else max_member
     max_total = MAX_ARCHIVE_BYTES if max_total is None else max_total
     archive, dest = Path(archive), Path(dest)
     try:
-        with zipfile.ZipFile(archive) as z:
+        with zipfile.ZipFile(archive) as z, open(archive, "rb") as raw:
             infos = z.infolist()
             total = 0
             for info in infos:
@@ -206,11 +208,12 @@ def safe_extract(archive: Path, dest: Path, what: str = "archive",
                     made.add(folder)
                 if info.is_dir():
                     continue
-                key = (info.file_size, info.CRC)
-                shared = (unpacked.get(key) if unpacked is not None
-                          and info.file_size >= SHARED_MEMBER_BYTES else None)
-                if shared is not None and _copied(shared, target, info.CRC):
-                    continue
+                key = None
+                if unpacked is not None and info.file_size >= SHARED_MEMBER_BYTES:
+                    key = _member_digest(raw, info)
+                    if key in unpacked:
+                        shutil.copyfile(unpacked[key], target)
+                        continue
                 written = 0
                 with z.open(info) as src, open(target, "wb") as out:
                     while chunk := src.read(1 << 20):
@@ -220,23 +223,23 @@ def safe_extract(archive: Path, dest: Path, what: str = "archive",
                                 f"{what} {archive}: member {info.filename!r} holds more than "
                                 f"its declared {info.file_size} bytes")
                         out.write(chunk)
-                if unpacked is not None and info.file_size >= SHARED_MEMBER_BYTES:
-                    unpacked.setdefault(key, target)
+                if key is not None:
+                    unpacked[key] = target
     except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
         raise SystemDescriptionError(f"{what} {archive} is not a valid zip archive: {exc}") \
             from None
     return dest
 
 
-def _copied(source: str, target: str, crc: int) -> bool:
-    """Copy ``source`` to ``target`` (a file unpacked before); whether the copy has the
-    CRC-32 ``crc`` (else it is removed)."""
-    shutil.copyfile(source, target)
-    with open(target, "rb") as f:
-        ok = zlib.crc32(f.read()) == crc
-    if not ok:
-        os.unlink(target)
-    return ok
+def _member_digest(raw, info: zipfile.ZipInfo) -> tuple:
+    """A member's method, sizes, CRC-32 and the SHA-256 of its compressed bytes, read from the
+    archive file ``raw`` after the member's local header (30 bytes, its name and extra
+    field)."""
+    raw.seek(info.header_offset + 26)
+    name_len, extra_len = struct.unpack("<HH", raw.read(4))
+    raw.seek(info.header_offset + 30 + name_len + extra_len)
+    data = hashlib.sha256(raw.read(info.compress_size)).digest()
+    return (info.compress_type, info.compress_size, info.file_size, info.CRC, data)
 
 
 def _validate(root, source: Path) -> None:
