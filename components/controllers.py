@@ -145,14 +145,16 @@ class Controller:
         the kernel module ``kernel``: the only place they are made (a law's gains that another
         law has are 0 there)."""
         par = self.params
-        g = par.__dict__
+
+        def gain(name, default=0.0):
+            return getattr(par, name, default)
+
         return kernel.ControlConstants(
             self.law_code, par.sample_time, par.position_resolution, par.u_max,
-            par.deadband_boom, par.kp_hold, par.area_ratio_dipper, g.get("kp", 0.0),
-            g.get("ki", 0.0), g.get("khp", 0.0), g.get("tau_hp", 1.0), g.get("kffp", 0.0),
-            g.get("kffn", 0.0), g.get("alpha", 0.0), g.get("lam", 0.0), g.get("k", 1.0),
-            int(g.get("n_filter", 1)), _LAMBDA_ON[g.get("lambda_on", "e")],
-            g.get("filter", "signs") == "law")
+            par.deadband_boom, par.kp_hold, par.area_ratio_dipper, gain("kp"), gain("ki"),
+            gain("khp"), gain("tau_hp", 1.0), gain("kffp"), gain("kffn"), gain("alpha"),
+            gain("lam"), gain("k", 1.0), int(gain("n_filter", 1)),
+            _LAMBDA_ON[gain("lambda_on", "e")], gain("filter", "signs") == "law")
 
     @property
     def commands(self) -> list[float]:
