@@ -34,6 +34,7 @@ modelDescription); this module puts the archive together so that the FMU works i
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 import json
 import shutil
@@ -166,34 +167,48 @@ def rewrite_imports(source: str, package: str, filename: str = "<source>") -> st
     imports are left as they are. A plain ``import components`` (which would bind another name
     after the rewrite) is refused.
     """
-    tree = ast.parse(source, filename)
     lines = source.splitlines(keepends=True)
-    edits: list[tuple[int, int, int, int, str]] = []
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module \
-                and node.module.split(".")[0] in BUNDLED_ROOTS:
+    edits = []
+    for l0, c0, l1, c1, node in _bundled_imports(source, filename):
+        if isinstance(node, ast.ImportFrom):
             new = ast.ImportFrom(module=f"{package}.{node.module}", names=node.names, level=0)
-        elif isinstance(node, ast.Import) and any(
-                a.name.split(".")[0] in BUNDLED_ROOTS for a in node.names):
-            names = []
-            for a in node.names:
-                if a.name.split(".")[0] in BUNDLED_ROOTS:
-                    if a.asname is None:
-                        raise PackagingError(
-                            f"{filename}:{node.lineno}: 'import {a.name}' cannot be bundled; "
-                            f"write 'from ... import' or 'import {a.name} as name'")
-                    a = ast.alias(name=f"{package}.{a.name}", asname=a.asname)
-                names.append(a)
-            new = ast.Import(names=names)
         else:
-            continue
-        edits.append((node.lineno, node.col_offset, node.end_lineno, node.end_col_offset,
-                      ast.unparse(new)))
+            new = ast.Import(names=[
+                ast.alias(name=f"{package}.{a.name}", asname=a.asname)
+                if a.name.split(".")[0] in BUNDLED_ROOTS else a for a in node.names])
+        edits.append((l0, c0, l1, c1, ast.unparse(new)))
     for l0, c0, l1, c1, text in sorted(edits, reverse=True):
         head = lines[l0 - 1].encode()[:c0].decode()
         tail = lines[l1 - 1].encode()[c1:].decode()
         lines[l0 - 1:l1] = [head + text + tail]
     return "".join(lines)
+
+
+@functools.lru_cache(maxsize=256)
+def _bundled_imports(source: str, filename: str) -> tuple:
+    """The imports of :data:`BUNDLED_ROOTS` in ``source``, each ``(line, column, end line,
+    end column, node)``: parsed once per source, whichever bundle it goes into (a build
+    rewrites the same files for each of its FMUs)."""
+    tree = ast.parse(source, filename)
+    sites = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            bundled = (node.level == 0 and bool(node.module)
+                       and node.module.split(".")[0] in BUNDLED_ROOTS)
+        elif isinstance(node, ast.Import):
+            names = [a for a in node.names if a.name.split(".")[0] in BUNDLED_ROOTS]
+            for a in names:
+                if a.asname is None:
+                    raise PackagingError(
+                        f"{filename}:{node.lineno}: 'import {a.name}' cannot be bundled; "
+                        f"write 'from ... import' or 'import {a.name} as name'")
+            bundled = bool(names)
+        else:
+            continue
+        if bundled:
+            sites.append((node.lineno, node.col_offset, node.end_lineno, node.end_col_offset,
+                          node))
+    return tuple(sites)
 
 
 def _package_init(package: str, fmu_type: str, modules: list[str]) -> str:
