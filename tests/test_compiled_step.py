@@ -11,6 +11,7 @@ check that a real host does take the compiled step and leaves every input out of
 
 import gc
 import math
+import uuid
 
 import pytest
 from fmu_util import Fmu
@@ -214,7 +215,8 @@ def test_a_host_steps_inputs_out_of_range_through_do_step(fmu_type, name, value,
     sessions = {}
     for python_values in (False, True):
         monkeypatch.setenv("BACKHOE_FMU_PYTHON_VALUES", "1" if python_values else "0")
-        iname = f"{fmu_type}_{name}_{python_values}"
+        iname = f"{fmu_type}_{name}_{python_values}_{uuid.uuid4().hex}"   # unique: an earlier
+        # test's slave of the same type may not be collected yet
         f = Fmu(path, iname)
         f.init()
         slave = next(o for o in gc.get_objects()
@@ -259,7 +261,7 @@ def test_the_compiled_step_and_read_are_what_a_host_steps_and_reads(fmu_type, bu
     seen = {}
     for python_values in (False, True):
         monkeypatch.setenv("BACKHOE_FMU_PYTHON_VALUES", "1" if python_values else "0")
-        name = f"{fmu_type}_{python_values}"
+        name = f"{fmu_type}_{python_values}_{uuid.uuid4().hex}"   # unique, as above
         f = Fmu(path, name)
         slave = next(o for o in gc.get_objects()
                      if type(o).__name__ == fmu_type and getattr(o, "instance_name", "") == name)
