@@ -154,7 +154,8 @@ class Controller:
             par.deadband_boom, par.kp_hold, par.area_ratio_dipper, gain("kp"), gain("ki"),
             gain("khp"), gain("tau_hp", 1.0), gain("kffp"), gain("kffn"), gain("alpha"),
             gain("lam"), gain("k", 1.0), int(gain("n_filter", 1)),
-            _LAMBDA_ON[gain("lambda_on", "e")], gain("filter", "signs") == "law")
+            _LAMBDA_ON[gain("lambda_on", "e")], gain("filter", "signs") == "law",
+            SIGN_TOLERANCE)
 
     @property
     def commands(self) -> list[float]:
@@ -220,7 +221,7 @@ class Controller:
                        p_b_dipper: float) -> list[float]:
         """:meth:`step` for callers that have checked the inputs (plain floats; a list back)."""
         self._kernel.control_sample(self._const, self._st, x_ref, v_ref, xs[0], xs[1], xs[2],
-                                    xs[3], p_a_dipper, p_b_dipper, SIGN_TOLERANCE)
+                                    xs[3], p_a_dipper, p_b_dipper)
         return self.commands
 
     def get_state(self) -> dict[str, Any]:

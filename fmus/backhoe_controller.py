@@ -25,7 +25,7 @@ import math
 from pythonfmu import Fmi2Causality as C
 from pythonfmu import Fmi2Variability as V
 
-from components.controllers import SIGN_TOLERANCE, make_controller
+from components.controllers import make_controller
 from components.experiments import DEFAULT, DEFAULT_LAW, equilibrium
 from components.parameters.hydraulics import drive_params
 from components.parameters.names import CYLINDERS, LAW_NAMES, SCENARIO_NAMES
@@ -102,7 +102,7 @@ class Controller(BackhoeSlave):
         m = self.model
         if m.kernel.control_until(m.constants, m.state_record, t + h, self.x_ref, self.v_ref,
                                   self.x_boom, self.x_dipper, self.x_extender, self.x_bucket,
-                                  self.p_a, self.p_b, SIGN_TOLERANCE):
+                                  self.p_a, self.p_b):
             self.u_boom, self.u_dipper, self.u_extender, self.u_bucket = m.commands
 
     def compiled_step(self):
@@ -114,7 +114,7 @@ class Controller(BackhoeSlave):
             ("u_boom", "u_dipper", "u_extender", "u_bucket"))
         m = self.model
         return m.kernel.ControllerStepper(m.constants, m.state_record, self._fmi_values,
-                                          *where, on_grid, SIGN_TOLERANCE)
+                                          *where, on_grid)
 
     def model_state(self):
         return None if self.model is None else (self.model.get_state(),

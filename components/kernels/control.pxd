@@ -35,7 +35,7 @@ cdef class ControlConstants:
     cdef public int law, n, lambda_on
     cdef public bint filter_law
     cdef public double T, resolution, u_max, deadband, kp_hold, area_ratio, kp, ki, khp
-    cdef public double tau_hp, kffp, kffn, alpha, lam, k
+    cdef public double tau_hp, kffp, kffn, alpha, lam, k, sign_tol
 
 
 cdef class ControlState:
@@ -59,8 +59,7 @@ cpdef double smc_rate(ControlConstants c, ControlState st, double e)
 
 @cython.locals(n=int, e=double, buf='double[::1]', avg='double[::1]', i=int, m=int,
                total=double)
-cpdef double smc_dipper(ControlConstants c, ControlState st, double x_ref, double x_q,
-                        double tol)
+cpdef double smc_dipper(ControlConstants c, ControlState st, double x_ref, double x_q)
 
 @cython.locals(half_t=double, e=double, u_pi=double, p_l_prev=double, u_hp=double,
                u_ff=double)
@@ -70,13 +69,13 @@ cpdef double vff_dipper(ControlConstants c, ControlState st, double x_ref, doubl
 @cython.locals(res=double, q0=double, q1=double, q2=double, q3=double, hold='double[::1]',
                u_max=double, u='double[::1]', d=double)
 cpdef void control_sample(ControlConstants c, ControlState st, double x_ref, double v_ref,
-                          double x0, double x1, double x2, double x3, double p_a, double p_b,
-                          double tol) except *
+                          double x0, double x1, double x2, double x3, double p_a,
+                          double p_b) except *
 
 @cython.locals(ts=double, taken=int)
 cpdef int control_until(ControlConstants c, ControlState st, double end, double x_ref,
                         double v_ref, double x0, double x1, double x2, double x3, double p_a,
-                        double p_b, double tol) except -1
+                        double p_b) except -1
 
 
 cdef class ControllerStepper:
@@ -85,7 +84,7 @@ cdef class ControllerStepper:
     cdef public double[::1] values
     cdef public int[::1] inputs, outputs
     cdef public object grid
-    cdef public double tol, step_in, h, t
+    cdef public double step_in, h, t
     cdef public long steps
 
     @cython.locals(end=double, values='double[::1]', inputs='int[::1]', outputs='int[::1]',

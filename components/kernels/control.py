@@ -112,10 +112,11 @@ class ControlConstants:
     them from its parameters): the law's code, the sample time ``T``, the sensor's
     ``resolution``, ``u_max``, the boom's dead band, the holding gain, the dipper's area
     ratio; the gains of VFF-PI-HP (``kp`` is also the P law's) and of 3SMC (``alpha, lam, k``,
-    the filter length ``n``, ``lambda_on``, ``filter_law``: the whole law decimated)."""
+    the filter length ``n``, ``lambda_on``, ``filter_law``: the whole law decimated; the sign
+    estimates' tolerance ``sign_tol``, :data:`components.controllers.SIGN_TOLERANCE`)."""
 
     def __init__(self, law, T, resolution, u_max, deadband, kp_hold, area_ratio, kp, ki, khp,
-                 tau_hp, kffp, kffn, alpha, lam, k, n, lambda_on, filter_law):
+                 tau_hp, kffp, kffn, alpha, lam, k, n, lambda_on, filter_law, sign_tol):
         if n < 1:
             raise ValueError(f"ControlConstants: the filter length n = {n} must be >= 1")
         self.law = law
@@ -137,6 +138,7 @@ class ControlConstants:
         self.n = n
         self.lambda_on = lambda_on
         self.filter_law = filter_law
+        self.sign_tol = sign_tol
 
 
 class ControlState:
@@ -205,9 +207,8 @@ def smc_rate(c, st, e):
     return -c.alpha * abs(e) ** c.k * w
 
 
-def smc_dipper(c, st, x_ref, x_q, tol):
-    """The 3SMC dipper command of one sample (:class:`components.controllers.SmcController`),
-    ``tol`` the sign estimates' tolerance."""
+def smc_dipper(c, st, x_ref, x_q):
+    """The 3SMC dipper command of one sample (:class:`components.controllers.SmcController`)."""
     n = c.n
     e = x_q - x_ref
     buf = st.buf
@@ -232,9 +233,9 @@ def smc_dipper(c, st, x_ref, x_q, tol):
             st.n_avg += 1
         m = st.n_avg
         if m >= 2:
-            st.s_v = sign_of(avg[m - 1] - avg[m - 2], tol)
+            st.s_v = sign_of(avg[m - 1] - avg[m - 2], c.sign_tol)
         if m >= 3:
-            st.s_a = sign_of(avg[m - 1] - 2.0 * avg[m - 2] + avg[m - 3], tol)
+            st.s_a = sign_of(avg[m - 1] - 2.0 * avg[m - 2] + avg[m - 3], c.sign_tol)
         if c.filter_law:
             # the whole law every n samples: n samples' worth of du/dt, held in between
             st.u_smc = saturate(st.u_smc + n * c.T * smc_rate(c, st, e), c.u_max)
@@ -261,10 +262,9 @@ def vff_dipper(c, st, x_ref, v_ref, x_q, p_l):
     return u_ff + u_pi - u_hp
 
 
-def control_sample(c, st, x_ref, v_ref, x0, x1, x2, x3, p_a, p_b, tol):
+def control_sample(c, st, x_ref, v_ref, x0, x1, x2, x3, p_a, p_b):
     """One controller sample: the four commands into ``st.u``, from the true strokes
-    ``x0..x3`` (quantised here), the dipper reference and chamber pressures; ``tol`` the
-    3SMC sign tolerance (:data:`components.controllers.SIGN_TOLERANCE`)."""
+    ``x0..x3`` (quantised here), the dipper reference and chamber pressures."""
     res = c.resolution
     q0 = quantise(x0, res)
     q1 = quantise(x1, res)
@@ -287,12 +287,12 @@ def control_sample(c, st, x_ref, v_ref, x0, x1, x2, x3, p_a, p_b, tol):
     elif c.law == LAW_VFF_PI_HP:
         d = vff_dipper(c, st, x_ref, v_ref, q1, p_a - c.area_ratio * p_b)
     else:
-        d = smc_dipper(c, st, x_ref, q1, tol)
+        d = smc_dipper(c, st, x_ref, q1)
     u[1] = saturate(d, u_max)
     st.count += 1
 
 
-def control_until(c, st, end, x_ref, v_ref, x0, x1, x2, x3, p_a, p_b, tol):
+def control_until(c, st, end, x_ref, v_ref, x0, x1, x2, x3, p_a, p_b):
     """The Controller FMU's samples up to ``end`` (s): the samples ``st.next, st.next + 1,
     ...`` at the multiples of ``c.T`` before ``end`` (less ``1e-9 T``), each a
     :func:`control_sample` with the same inputs; returns how many were taken (the commands
@@ -300,7 +300,7 @@ def control_until(c, st, end, x_ref, v_ref, x0, x1, x2, x3, p_a, p_b, tol):
     ts = c.T
     taken = 0
     while st.next * ts < end - 1e-9 * ts:
-        control_sample(c, st, x_ref, v_ref, x0, x1, x2, x3, p_a, p_b, tol)
+        control_sample(c, st, x_ref, v_ref, x0, x1, x2, x3, p_a, p_b)
         st.next += 1
         taken += 1
     return taken
@@ -315,7 +315,7 @@ class ControllerStepper:
     the commands of the last sample go to the four ``outputs``, a step without a sample leaves
     them as they are."""
 
-    def __init__(self, c, st, values, inputs, outputs, grid, tol):
+    def __init__(self, c, st, values, inputs, outputs, grid):
         if len(inputs) != 8 or len(outputs) != 4:
             raise ValueError(f"ControllerStepper: needs the indices of 8 inputs and of 4 "
                              f"outputs, got {len(inputs)} and {len(outputs)}")
@@ -325,7 +325,6 @@ class ControllerStepper:
         self.inputs = array("i", inputs)
         self.outputs = array("i", outputs)
         self.grid = grid
-        self.tol = tol
         self.step_in = 0.0
         self.h = 0.0
         self.t = 0.0
@@ -344,7 +343,7 @@ class ControllerStepper:
         st = self.st
         if control_until(self.c, st, end, values[inputs[0]], values[inputs[1]],
                          values[inputs[2]], values[inputs[3]], values[inputs[4]],
-                         values[inputs[5]], values[inputs[6]], values[inputs[7]], self.tol):
+                         values[inputs[5]], values[inputs[6]], values[inputs[7]]):
             outputs = self.outputs
             u = st.u
             values[outputs[0]] = u[0]
