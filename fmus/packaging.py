@@ -34,6 +34,7 @@ modelDescription); this module puts the archive together so that the FMU works i
 from __future__ import annotations
 
 import ast
+import fcntl
 import functools
 import hashlib
 import json
@@ -44,6 +45,7 @@ import sysconfig
 import tempfile
 import uuid
 import zipfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 from html import escape
 from importlib.metadata import version as dist_version
@@ -328,17 +330,86 @@ def compile_kernels(dest: Path) -> tuple[list[Path] | None, str]:
         return None, str(exc)
 
 
+def cross_cache_dir() -> Path:
+    """Folder of the cross-compiled binaries (``$BACKHOE_COSIM_BINARIES``, else
+    ``${XDG_CACHE_HOME:-~/.cache}/backhoe-cosim/binaries``)."""
+    from components.cache import cache_folder
+
+    return cache_folder("BACKHOE_COSIM_BINARIES", "binaries")
+
+
+@functools.cache
+def _zig_version(zig: tuple[str, ...]) -> str:
+    proc = subprocess.run([*zig[:-1], "version"], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise PackagingError(f"zig does not run ({' '.join(zig[:-1])} version):\n"
+                             f"{proc.stderr.strip()}")
+    return proc.stdout.strip()
+
+
+def cross_digest(platform: str, extra_flags: tuple[str, ...], zig: list[str]) -> str:
+    """Hash of what the ``platform`` binary is made of: the C file, ``bootstrap.py``, fmpy's
+    FMI 2 headers, the flags, the target and zig's version (not where zig is installed)."""
+    h = hashlib.sha256()
+    h.update(bootstrap_header().encode())
+    h.update((NATIVE / "pyfmi2.c").read_bytes())
+    for header in sorted(_fmi_headers().glob("fmi2*.h")):
+        h.update(header.name.encode() + b"\0" + header.read_bytes())
+    h.update(repr((CROSS_PLATFORMS[platform], extra_flags, _zig_version(tuple(zig)))).encode())
+    return h.hexdigest()[:16]
+
+
+@contextmanager
+def _locked(folder: Path):
+    """An exclusive lock on ``folder`` (created), held for the ``with`` block."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
 def compile_binary(dest: Path, extra_flags: tuple[str, ...] = (),
                    platform: str = PLATFORM) -> Path:
     """Compile ``pyfmi2.c`` (with ``bootstrap.py`` built in) into the shared library ``dest``
     for ``platform`` (:data:`PLATFORM` with the system compiler, or one of
     :data:`CROSS_PLATFORMS` with zig).
 
-    ``extra_flags`` go to the compiler (the tests add ``-Werror``)."""
+    ``extra_flags`` go to the compiler (the tests add ``-Werror``).
+
+    A cross-compiled binary is kept in :func:`cross_cache_dir`, under :func:`cross_digest`,
+    and copied from there when nothing it is made of changed. zig keys its own cache of the C
+    libraries it builds for a target (mingw-w64's for Windows: about 5 minutes of one core)
+    by the folder zig is installed in, so every new virtual environment would build them
+    again; this cache is keyed by zig's version instead. Concurrent builds of the same binary
+    (the test workers) wait for one compile."""
     dest = Path(dest)
     if platform != PLATFORM and platform not in CROSS_PLATFORMS:
         raise PackagingError(f"unknown FMU platform {platform!r}; known: "
                              f"{', '.join(SUFFIXES)}")
+    if platform == PLATFORM:
+        return _compile_binary(dest, extra_flags, platform)
+    zig = cross_compiler()
+    if zig is None:
+        raise PackagingError(f"cross-compiling the {platform} binary needs zig: "
+                             f"pip install ziglang")
+    cached = (cross_cache_dir() / cross_digest(platform, extra_flags, zig)
+              / f"pyfmi2{SUFFIXES[platform]}")
+    with _locked(cached.parent):
+        if not cached.exists():
+            part = cached.with_name(f".{cached.name}.{uuid.uuid4().hex}")
+            try:
+                _compile_binary(part, extra_flags, platform)
+                part.replace(cached)
+            finally:
+                part.unlink(missing_ok=True)
+    shutil.copyfile(cached, dest)
+    return dest
+
+
+def _compile_binary(dest: Path, extra_flags: tuple[str, ...], platform: str) -> Path:
     with tempfile.TemporaryDirectory(prefix="backhoe_cc_") as tmp:
         (Path(tmp) / "bootstrap_py.h").write_text(bootstrap_header())
         common = ["-shared", "-O2", "-std=c11", "-Wall", "-Wextra", *extra_flags,
@@ -350,9 +421,6 @@ def compile_binary(dest: Path, extra_flags: tuple[str, ...] = (),
                    "-Wl,-z,nodelete", "-Wl,--no-undefined", "-ldl", "-lpthread"]
         else:
             zig = cross_compiler()
-            if zig is None:
-                raise PackagingError(f"cross-compiling the {platform} binary needs zig: "
-                                     f"pip install ziglang")
             # the library's own name (the DLL's export name, the dylib's install name) is
             # pyfmi2; the linker's .pdb and .lib stay in tmp
             out = Path(tmp) / f"pyfmi2{SUFFIXES[platform]}"

@@ -1,4 +1,8 @@
-"""The FMU packager's pieces that need no build: import rewriting into the private bundle."""
+"""The FMU packager's pieces that need no build: import rewriting into the private bundle,
+the cache of the cross-built binaries."""
+
+import time
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
@@ -67,3 +71,68 @@ def test_the_fmus_clock_is_the_same_in_every_host():
     assert on_grid(1e-3) == 1e-3 and on_grid(0.0) == 0.0
     for odd in (float("nan"), float("inf"), 1e300):
         assert on_grid(odd) is odd   # unchanged
+
+
+# ---------------------------------------------------------------- cross-built binaries
+@pytest.fixture
+def fake_cross(tmp_path, monkeypatch):
+    """The cross-binary cache in ``tmp_path`` with a compiler that writes its arguments and
+    counts its calls (no zig run: the real binaries are checked in test_platforms)."""
+    from fmus import packaging
+
+    calls = []
+
+    def compile_(dest, extra_flags, platform):
+        calls.append((platform, extra_flags))
+        time.sleep(0.2)                  # long enough for a second caller to arrive
+        dest.write_bytes(repr((platform, extra_flags, len(calls))).encode())
+        return dest
+
+    monkeypatch.setenv("BACKHOE_COSIM_BINARIES", str(tmp_path / "cache"))
+    monkeypatch.setattr(packaging, "cross_compiler", lambda: ["zig-here", "-m", "ziglang", "cc"])
+    monkeypatch.setattr(packaging, "_zig_version", lambda zig: "0.17.1")
+    monkeypatch.setattr(packaging, "_compile_binary", compile_)
+    return packaging, calls
+
+
+def test_a_cross_built_binary_is_compiled_once_and_then_copied(fake_cross, tmp_path):
+    packaging, calls = fake_cross
+    first = packaging.compile_binary(tmp_path / "a.dll", (), "win64")
+    again = packaging.compile_binary(tmp_path / "b.dll", (), "win64")
+    assert calls == [("win64", ())]
+    assert first.read_bytes() == again.read_bytes()
+    # other flags or another platform are other binaries
+    packaging.compile_binary(tmp_path / "c.dll", ("-Werror",), "win64")
+    packaging.compile_binary(tmp_path / "d.dylib", (), "darwin64")
+    assert calls == [("win64", ()), ("win64", ("-Werror",)), ("darwin64", ())]
+    assert not list((tmp_path / "cache").rglob(".pyfmi2*")), "a partial file was left"
+
+
+def test_the_cross_cache_is_keyed_by_zigs_version_not_its_folder(fake_cross, monkeypatch):
+    packaging, _ = fake_cross
+    here = packaging.cross_digest("win64", (), ["/venv-a/python", "-m", "ziglang", "cc"])
+    assert here == packaging.cross_digest("win64", (), ["/venv-b/python", "-m", "ziglang", "cc"])
+    monkeypatch.setattr(packaging, "_zig_version", lambda zig: "0.18.0")
+    assert here != packaging.cross_digest("win64", (), ["/venv-a/python", "-m", "ziglang", "cc"])
+
+
+def test_concurrent_builds_of_a_cross_binary_wait_for_one_compile(fake_cross, tmp_path):
+    packaging, calls = fake_cross
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        outs = list(pool.map(lambda i: packaging.compile_binary(tmp_path / f"{i}.dylib", (),
+                                                                "aarch64-darwin"), range(3)))
+    assert calls == [("aarch64-darwin", ())]
+    assert len({p.read_bytes() for p in outs}) == 1
+
+
+def test_a_failed_cross_compile_leaves_nothing_in_the_cache(fake_cross, tmp_path, monkeypatch):
+    packaging, calls = fake_cross
+
+    def broken(dest, extra_flags, platform):
+        dest.write_bytes(b"half")
+        raise PackagingError(f"compiling the FMU binary for {platform} failed")
+
+    monkeypatch.setattr(packaging, "_compile_binary", broken)
+    with pytest.raises(PackagingError, match="win64"):
+        packaging.compile_binary(tmp_path / "a.dll", (), "win64")
+    assert not [p for p in (tmp_path / "cache").rglob("*") if p.is_file() and p.name != ".lock"]
