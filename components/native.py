@@ -146,18 +146,37 @@ def _check_toolchain() -> list[str]:
     return [*cc, "-I", str(include)]
 
 
-def compile_kernels(dest: Path, extra_flags: tuple[str, ...] = ()) -> list[Path]:
+#: a stable-ABI extension module of one line, compiled before Cython runs (below)
+_PROBE = "#include <Python.h>\nPyMODINIT_FUNC PyInit_probe(void) { return NULL; }\n"
+
+
+def _probe_compiler(cc: list[str], tmp: Path) -> None:
+    """Compile :data:`_PROBE` with the kernels' command and flags: a compiler that cannot build
+    an extension module is named in a fraction of a second, not after the Cython runs."""
+    src = tmp / "probe.c"
+    src.write_text(_PROBE)
+    cmd = [*cc, *CFLAGS, str(src), "-o", str(tmp / "probe.so")]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"the C compiler cannot build an extension module: "
+                           f"{' '.join(cmd)} failed (status {proc.returncode})"
+                           + (f":\n{proc.stderr.strip()}" if proc.stderr.strip() else ""))
+
+
+def compile_kernels(dest: Path) -> list[Path]:
     """Generate C from every kernel with Cython and compile it into ``dest/<kernel>.abi3.so``
     (each file replaced atomically); returns the paths. The kernels compile side by side, one
     per core (each is a Cython run and a C compile of its own).
 
-    Raises :class:`RuntimeError` naming what is missing, or Cython's or the compiler's
+    Raises :class:`RuntimeError` naming what is missing, a compiler that cannot build an
+    extension module (a one-line probe, compiled first), or Cython's or the compiler's
     complaint (of the first kernel in :data:`KERNELS` that failed).
     """
     cc = _check_toolchain()
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="backhoe_kernels_") as tmp:
+        _probe_compiler(cc, Path(tmp))
         # the package layout, so that Cython names the modules components.kernels.<kernel>
         pkg = Path(tmp) / "components" / "kernels"
         pkg.mkdir(parents=True)
@@ -168,13 +187,11 @@ def compile_kernels(dest: Path, extra_flags: tuple[str, ...] = ()) -> list[Path]
                 shutil.copyfile(SOURCES / f"{name}{ext}", pkg / f"{name}{ext}")
         workers = min(len(KERNELS), os.cpu_count() or 1)
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            jobs = [pool.submit(_compile_one, name, Path(tmp), dest, cc, extra_flags)
-                    for name in KERNELS]
+            jobs = [pool.submit(_compile_one, name, Path(tmp), dest, cc) for name in KERNELS]
             return [job.result() for job in jobs]
 
 
-def _compile_one(name: str, tmp: Path, dest: Path, cc: list[str],
-                 extra_flags: tuple[str, ...]) -> Path:
+def _compile_one(name: str, tmp: Path, dest: Path, cc: list[str]) -> Path:
     """Cython and the C compiler for the kernel ``name`` copied into ``tmp``."""
     pkg = tmp / "components" / "kernels"
     c_file = pkg / f"{name}.c"
@@ -188,7 +205,7 @@ def _compile_one(name: str, tmp: Path, dest: Path, cc: list[str],
     fd, part = tempfile.mkstemp(prefix=f".{name}-", suffix=".so", dir=dest)
     os.close(fd)
     try:
-        cmd = [*cc, *CFLAGS, *extra_flags, str(c_file), "-o", part, "-lm"]
+        cmd = [*cc, *CFLAGS, str(c_file), "-o", part, "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
             raise RuntimeError(f"compiling kernels/{name}.py's C failed "

@@ -26,12 +26,16 @@ def compile_c(source: Path, out: Path, shared: bool = False) -> Path:
 
 
 @pytest.fixture(scope="session")
-def built(tmp_path_factory):
-    """Every FMU and the SSP, built once (the FMU binary compiled with -Werror)."""
+def built(tmp_path_factory, worker_id):
+    """Every FMU and the SSP, built once (the FMU binary compiled with -Werror) for all the
+    test workers: into the folder they share, where the build's lock makes the first worker
+    build and the others find it up to date (the tests only read it)."""
     from cosim.core.build import build_all
 
-    return build_all(tmp_path_factory.mktemp("build"), quiet=True,
-                     compiler_flags=("-Werror",))
+    root = tmp_path_factory.getbasetemp()
+    if worker_id != "master":       # pytest-xdist: each worker has a folder below the shared one
+        root = root.parent
+    return build_all(root / "build", quiet=True, compiler_flags=("-Werror",))
 
 
 @pytest.fixture(scope="session")

@@ -14,6 +14,7 @@ import json
 import math
 import os
 import random
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -39,22 +40,6 @@ needs_kernels = pytest.mark.skipif(native.compiled("hydraulics") is None,
                                    reason=native.status())
 
 PY = {name: native.kernels(name, False) for name in native.KERNELS}
-
-
-def test_the_kernels_compile_without_warnings(tmp_path):
-    paths = native.compile_kernels(tmp_path, ("-Werror",))
-    assert [p.name for p in paths] == [f"{n}{native.SUFFIX}" for n in native.KERNELS]
-    for name, path in zip(native.KERNELS, paths, strict=True):
-        module = native.open_module(name, path)
-        assert native.is_compiled(module) and not native.is_compiled(PY[name])
-        # the Python form keeps its name: the compiled module does not take its place
-        assert sys.modules[f"components.kernels.{name}"] is PY[name]
-        # the compiled module's public names are the Python form's (the C-only helpers are not
-        # public), with the same kinds
-        public = {n for n in dir(module) if not n.startswith("_") and n != "math"}
-        assert len(public) >= 3 and public <= set(dir(PY[name]))
-        for n in public:
-            assert isinstance(getattr(module, n), type) == isinstance(getattr(PY[name], n), type)
 
 
 @needs_kernels
@@ -409,7 +394,9 @@ def test_without_a_compiler_the_python_kernels_run(tmp_path):
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
     assert doc["native"] is False
-    assert "compiling kernels/hydraulics.py's C failed" in doc["status"]
+    # named by the probe, before any Cython run
+    assert "the C compiler cannot build an extension module: false " in doc["status"]
+    assert "(status 1)" in doc["status"]
 
 
 def test_without_cython_the_python_kernels_run(tmp_path):
@@ -431,9 +418,16 @@ def test_a_python_older_than_the_stable_abi_gets_the_python_kernels(monkeypatch)
 
 
 def test_required_kernels_that_cannot_be_built_are_an_error_that_says_why(tmp_path):
-    proc = _status(tmp_path, CC="false", BACKHOE_NATIVE="1")
+    # a compiler that builds the probe and fails on the kernels' C (after the Cython runs)
+    cc = tmp_path / "cc-that-fails-on-kernels"
+    cc.write_text(f'#!/bin/sh\ncase "$*" in *kernels/*) echo "no room" >&2; exit 3;; esac\n'
+                  f'exec {native.c_compiler()[0]} "$@"\n')
+    cc.chmod(0o755)
+    proc = _status(tmp_path, CC=str(cc), BACKHOE_NATIVE="1")
     assert proc.returncode != 0
-    assert "NativeUnavailable" in proc.stderr and "C failed" in proc.stderr
+    assert "NativeUnavailable" in proc.stderr
+    assert "compiling kernels/hydraulics.py's C failed" in proc.stderr
+    assert "no room" in proc.stderr
 
 
 def test_native_0_selects_the_python_kernels_and_a_bad_value_is_named(tmp_path):
@@ -445,14 +439,27 @@ def test_native_0_selects_the_python_kernels_and_a_bad_value_is_named(tmp_path):
 
 
 @needs_kernels
-def test_compiled_on_first_use_into_the_cache(tmp_path):
-    proc = _status(tmp_path)
+def test_compiled_on_first_use_into_the_cache_without_warnings(tmp_path):
+    """A process that finds no compiled kernels compiles them into the cache (here with
+    ``-Werror``, so that a warning fails the compile), and uses them."""
+    proc = _status(tmp_path, CC=" ".join([*native.c_compiler(), "-Werror"]))
     doc = json.loads(proc.stdout)
-    assert doc["native"] is True
+    assert doc["native"] is True, doc
     folder = tmp_path / "kernels" / native.digest()
     assert str(folder) in doc["status"]
     assert sorted(p.name for p in folder.iterdir()) == sorted(
         f"{k}{native.SUFFIX}" for k in native.KERNELS)
+    for name in native.KERNELS:
+        module = native.open_module(name, folder / f"{name}{native.SUFFIX}")
+        assert native.is_compiled(module) and not native.is_compiled(PY[name])
+        # the Python form keeps its name: the compiled module does not take its place
+        assert sys.modules[f"components.kernels.{name}"] is PY[name]
+        # the compiled module's public names are the Python form's (the C-only helpers are not
+        # public), with the same kinds
+        public = {n for n in dir(module) if not n.startswith("_") and n != "math"}
+        assert len(public) >= 3 and public <= set(dir(PY[name]))
+        for n in public:
+            assert isinstance(getattr(module, n), type) == isinstance(getattr(PY[name], n), type)
 
 
 def test_explicit_native_true_without_kernels_is_refused(monkeypatch):
@@ -468,6 +475,7 @@ def test_explicit_native_true_without_kernels_is_refused(monkeypatch):
 def test_a_build_without_python_headers_makes_python_fmus_and_rebuilds_them_later(
         tmp_path, monkeypatch, capsys):
     from cosim.core.build import build_all
+    from fmus.packaging import compile_kernels
 
     monkeypatch.setenv("BACKHOE_COSIM_KERNELS", str(tmp_path / "kernels"))  # nothing cached
     include = native._python_include
@@ -476,10 +484,15 @@ def test_a_build_without_python_headers_makes_python_fmus_and_rebuilds_them_late
     assert "no Python headers" in capsys.readouterr().err
     with zipfile.ZipFile(tmp_path / "b" / "DipperDrive.fmu") as z:
         assert not any(n.endswith(native.SUFFIX) for n in z.namelist())
+    # now with headers, and the kernels in the cache (compiling them is
+    # test_compiled_on_first_use_into_the_cache_without_warnings): rebuilt with the kernels
     monkeypatch.setattr(native, "_python_include", include)
-    build_all(tmp_path / "b", quiet=True)   # now with headers: rebuilt with the kernels
-    assert sorted(p.name for p in (tmp_path / "kernels" / native.digest()).iterdir()) == sorted(
-        f"{k}{native.SUFFIX}" for k in native.KERNELS)   # compiled once, into the cache
+    monkeypatch.delenv("BACKHOE_COSIM_KERNELS")
+    kernels, why = compile_kernels(tmp_path / "k")      # from the user's cache
+    assert kernels, why
+    monkeypatch.setenv("BACKHOE_COSIM_KERNELS", str(tmp_path / "kernels"))
+    shutil.copytree(tmp_path / "k", tmp_path / "kernels" / native.digest())
+    build_all(tmp_path / "b", quiet=True)
     with zipfile.ZipFile(tmp_path / "b" / "DipperDrive.fmu") as z:
         bundled = [n for n in z.namelist() if n.endswith(native.SUFFIX)]
         assert sorted(Path(n).name for n in bundled) == sorted(
