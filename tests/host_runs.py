@@ -54,10 +54,26 @@ def ecos_program(workdir: Path) -> tuple[Path, dict[str, str]]:
     return bindir / "ecos", env
 
 
+#: Ecos's CSV configuration (its schema ``resources/schema/CsvConfig.xsd``): the two signals
+#: compared, every step. Without one Ecos writes every variable of the system at every step,
+#: which took 14 of the 20 s of a 12 s run here.
+ECOS_CSV_CONFIG = """<?xml version="1.0" encoding="utf-8"?>
+<ecos:CsvConfig xmlns:ecos="http://github.com/Ecos-platform/libecos/resources/schema/CsvConfig"
+                decimationFactor="1">
+  <ecos:components>
+    <ecos:component name="arm"><ecos:variable name="x_dipper"/></ecos:component>
+    <ecos:component name="traj"><ecos:variable name="x_ref"/></ecos:component>
+  </ecos:components>
+</ecos:CsvConfig>
+"""
+
+
 def run_ecos(build: Path, variant: str, stop: float, workdir: Path):
     exe, env = ecos_program(workdir)
+    config = workdir / "csv-config.xml"
+    config.write_text(ECOS_CSV_CONFIG)
     argv = [str(exe), "simulate", "--path", str(build / "BackhoeSystem.ssp"), "--stepSize",
-            "0.001", "--stopTime", repr(stop)]
+            "0.001", "--stopTime", repr(stop), "--csvConfig", str(config)]
     if variant != "default":
         argv += ["--parameterSet", variant]
     proc = subprocess.run(argv, cwd=workdir, env=env, capture_output=True, text=True)
