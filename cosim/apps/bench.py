@@ -28,9 +28,11 @@ and once each, when available:
   compiled kernels and over the Python ones).
 
 Reports the best real-time factor (wall time / simulated time) of each, ``cosim_rtf /
-floor_rtf``, the microseconds per 1 ms step spent in each instance by each system, whether the
-compiled and the Python kernels gave identical results, and the agreement of the co-simulation
-with the reference. Writes ``DIR/bench.json``.
+floor_rtf``, ``cosim_rtf / stock_floor_rtf`` and the same ratio run by run (the co-simulation
+and the stock floor run back to back in each repeat: on a shared machine whose speed drifts,
+the best of each can come from different minutes), the microseconds per 1 ms step spent in
+each instance by each system, whether the compiled and the Python kernels gave identical
+results, and the agreement of the co-simulation with the reference. Writes ``DIR/bench.json``.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ import json
 import math
 import os
 import platform
+import statistics
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -90,9 +93,11 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
     floor = build_floor(model.ssp.parent)
     stock = build_stock_floor(model)
     python_kernels, python_loop = {"BACKHOE_NATIVE": "0"}, {"BACKHOE_NATIVE_MASTER": "0"}
-    systems = {"cosim": (model.ssp, {}), "python": (model.ssp, python_kernels),
-               "loop": (model.ssp, python_loop), "floor": (floor.ssp, {}),
-               "stock": (stock.ssp, {}), "stock_loop": (stock.ssp, python_loop)}
+    # the co-simulation and the stock floor back to back in every repeat, so that their ratio
+    # is also taken run by run, over the same few seconds of a shared machine
+    systems = {"cosim": (model.ssp, {}), "stock": (stock.ssp, {}),
+               "python": (model.ssp, python_kernels), "loop": (model.ssp, python_loop),
+               "floor": (floor.ssp, {}), "stock_loop": (stock.ssp, python_loop)}
     if baseline is not None:
         systems["baseline"] = (_resolve_ssp(baseline), {})
     runs: dict[str, list] = {k: [] for k in systems}
@@ -128,6 +133,9 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
     }
     doc["ratio_to_floor"] = doc["cosim_rtf"] / doc["floor_rtf"]
     doc["ratio_to_stock_floor"] = doc["cosim_rtf"] / doc["stock_floor_rtf"]
+    doc["ratio_to_stock_floor_by_repeat"] = [
+        c.wall_time / s.wall_time for c, s in zip(runs["cosim"], runs["stock"], strict=True)]
+    doc["ratio_to_stock_floor_median"] = statistics.median(doc["ratio_to_stock_floor_by_repeat"])
     doc["python_ratio_to_floor"] = doc["python_rtf"] / doc["floor_rtf"]
     if libcosim:
         doc["libcosim_rtf"] = _libcosim_rtf(model.folder, variant_name(scenario, controller),
@@ -191,7 +199,9 @@ def format_bench(doc: dict) -> str:
         f"(Python kernels {doc['python_ratio_to_floor']:.2f})",
         f"stock pythonfmu floor RTF       {doc['stock_floor_rtf']:.3f}  (nine pythonfmu FMUs, "
         f"the same variables, an empty do_step)",
-        f"cosim / stock floor             {doc['ratio_to_stock_floor']:.2f}",
+        f"cosim / stock floor             {doc['ratio_to_stock_floor']:.2f}  (run by run, back "
+        f"to back: {' '.join(f'{r:.2f}' for r in doc['ratio_to_stock_floor_by_repeat'])}; "
+        f"median {doc['ratio_to_stock_floor_median']:.2f})",
         f"the master's Python loop        {doc['python_loop_rtf']:.3f}  (the co-simulation; "
         f"results {'identical' if doc['loops_equal'] else 'DIFFERENT'}), stock floor "
         f"{doc['stock_floor_python_loop_rtf']:.3f}; {doc['master_loop']}",
