@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -13,3 +16,16 @@ def cache_folder(env: str, name: str) -> Path:
         return Path(value).expanduser()
     cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(cache) / "backhoe-cosim" / name
+
+
+@contextmanager
+def folder_lock(folder: Path, name: str = ".lock") -> Iterator[None]:
+    """An exclusive lock on ``folder`` (created if missing) through its file ``name``, held for
+    the ``with`` block: concurrent processes that build into the same folder take turns."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / name, "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)

@@ -34,7 +34,6 @@ modelDescription); this module puts the archive together so that the FMU works i
 from __future__ import annotations
 
 import ast
-import fcntl
 import functools
 import hashlib
 import json
@@ -45,7 +44,6 @@ import sysconfig
 import tempfile
 import uuid
 import zipfile
-from contextlib import contextmanager
 from dataclasses import dataclass
 from html import escape
 from importlib.metadata import version as dist_version
@@ -351,24 +349,12 @@ def cross_digest(platform: str, extra_flags: tuple[str, ...], zig: list[str]) ->
     """Hash of what the ``platform`` binary is made of: the C file, ``bootstrap.py``, fmpy's
     FMI 2 headers, the flags, the target and zig's version (not where zig is installed)."""
     h = hashlib.sha256()
-    h.update(bootstrap_header().encode())
-    h.update((NATIVE / "pyfmi2.c").read_bytes())
+    for name, content in binary_sources().items():
+        h.update(name.encode() + b"\0" + content)
     for header in sorted(_fmi_headers().glob("fmi2*.h")):
         h.update(header.name.encode() + b"\0" + header.read_bytes())
     h.update(repr((CROSS_PLATFORMS[platform], extra_flags, _zig_version(tuple(zig)))).encode())
     return h.hexdigest()[:16]
-
-
-@contextmanager
-def _locked(folder: Path):
-    """An exclusive lock on ``folder`` (created), held for the ``with`` block."""
-    folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / ".lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def compile_binary(dest: Path, extra_flags: tuple[str, ...] = (),
@@ -397,7 +383,9 @@ def compile_binary(dest: Path, extra_flags: tuple[str, ...] = (),
                              f"pip install ziglang")
     cached = (cross_cache_dir() / cross_digest(platform, extra_flags, zig)
               / f"pyfmi2{SUFFIXES[platform]}")
-    with _locked(cached.parent):
+    from components.cache import folder_lock
+
+    with folder_lock(cached.parent):
         if not cached.exists():
             part = cached.with_name(f".{cached.name}.{uuid.uuid4().hex}")
             try:

@@ -19,16 +19,15 @@ Where: :func:`default_build_dir`, i.e. ``$BACKHOE_COSIM_BUILD`` or the user cach
 from __future__ import annotations
 
 import argparse
-import fcntl
 import hashlib
 import json
 import sys
 import tempfile
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import fmus
+from components.cache import folder_lock
 from fmus import FMU_TYPES
 from fmus.packaging import (
     PackagingError,
@@ -79,16 +78,6 @@ def validate(path: Path) -> list[str]:
     from fmpy.validation import validate_fmu
 
     return list(validate_fmu(str(path)))
-
-
-@contextmanager
-def _locked(folder: Path):
-    with open(folder / ".build.lock", "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def system_files(fmu_paths: dict[str, Path], parameters: dict | None = None
@@ -240,7 +229,7 @@ def _build_set(out, wrappers: dict[str, tuple[Path, tuple[Path, ...]]], force: b
         raise BuildError(f"cannot create the build folder {out}: {exc}") from None
     say = (lambda *a: None) if quiet else print
     runtime = PythonRuntime.current()
-    with _locked(out):
+    with folder_lock(out, ".build.lock"):
         manifest_file = out / MANIFEST
         try:
             manifest = json.loads(manifest_file.read_text()) if manifest_file.exists() else {}
