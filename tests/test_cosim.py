@@ -2,6 +2,9 @@
 agreement with the monolithic reference."""
 
 import math
+import os
+import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -49,6 +52,23 @@ def test_not_an_archive(tmp_path):
         read_system(bad)
 
 
+def test_an_archive_read_without_a_folder_is_unpacked_until_the_interpreter_exits(built,
+                                                                                  tmp_path):
+    """The folder read_system makes for an archive when it is given none is there as long as
+    the interpreter runs and gone after it exits (one that cannot be read keeps none: the
+    check of every test that nothing is left in the temporary folder, tests/conftest.py)."""
+    script = ("import sys; from cosim.core.ssp import read_system; "
+              "s = read_system(sys.argv[1]); print(s.root); "
+              "assert (s.root / 'SystemStructure.ssd').exists()")
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", script, str(built["ssp"])], env=env,
+                         capture_output=True, text=True, check=True).stdout
+    root = Path(out.strip())
+    assert root.parent == tmp_path and root.name.startswith("backhoe_ssp_")
+    assert not root.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_archive_member_escaping_its_folder(built, tmp_path):
     bad = rewrite_ssd(built["ssp"], tmp_path / "evil.ssp", "Backhoe", "Backhoe",
                       extra={"../evil.txt": b"x"})
@@ -68,7 +88,7 @@ def test_unknown_fmu(built, tmp_path):
     bad = rewrite_ssd(built["ssp"], tmp_path / "u.ssp", 'source="resources/Trajectory.fmu"',
                       'source="resources/Nothing.fmu"')
     with pytest.raises(SystemDescriptionError, match="component traj: FMU .*Nothing.fmu"):
-        check_system(read_system(bad))
+        check_system(read_system(bad, tmp_path / "unpack"))
 
 
 @pytest.mark.parametrize("old, new, expect", [
@@ -84,20 +104,20 @@ def test_unknown_fmu(built, tmp_path):
 def test_bad_connections_are_named(built, tmp_path, old, new, expect):
     bad = rewrite_ssd(built["ssp"], tmp_path / "c.ssp", old, new)
     with pytest.raises(SystemDescriptionError) as info:
-        check_system(read_system(bad))
+        check_system(read_system(bad, tmp_path / "unpack"))
     assert expect in str(info.value)
     assert "->" in str(info.value)  # the connection is named
 
 
-def test_the_built_system_is_consistent(built):
-    fmus = check_system(read_system(built["ssp"]))
+def test_the_built_system_is_consistent(built, tmp_path):
+    fmus = check_system(read_system(built["ssp"], tmp_path))
     assert set(fmus) == {"hpu", "boom", "dipper", "extender", "bucket", "arm", "load", "traj",
                          "ctrl"}
 
 
 # ---------------------------------------------------------------- swapping
-def test_replacement_that_breaks_the_interface_is_rejected(built):
-    system = read_system(built["ssp"])
+def test_replacement_that_breaks_the_interface_is_rejected(built, tmp_path):
+    system = read_system(built["ssp"], tmp_path)
     with pytest.raises(SystemDescriptionError) as info:
         replace_fmu(system, "load", built["Trajectory"])
     msg = str(info.value)

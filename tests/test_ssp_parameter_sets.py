@@ -28,7 +28,7 @@ def test_every_run_is_one_named_set_on_every_instance(built):
         assert comp.parameter_sets == expected, name
 
 
-def test_without_a_name_the_first_set_applies_and_with_one_that_set(built):
+def test_without_a_name_the_first_set_applies_and_with_one_that_set(built, tmp_path):
     default = read_system(built.folder)
     assert default.parameter_set is None
     assert {n: c.parameters for n, c in default.components.items() if c.parameters} == {
@@ -42,7 +42,7 @@ def test_without_a_name_the_first_set_applies_and_with_one_that_set(built):
             assert {n: c.parameters for n, c in system.components.items()
                     if c.parameters} == want
         assert by_name.parameter_set == name
-    check_system(read_system(built["ssp"], parameter_set="abrupt_3smc"))
+    check_system(read_system(built["ssp"], tmp_path, parameter_set="abrupt_3smc"))
 
 
 def test_an_unknown_set_name_is_an_error_that_lists_the_names(built):

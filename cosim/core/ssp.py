@@ -392,11 +392,11 @@ def read_system(path: str | Path, workdir: str | Path | None = None,
     """Read an ``.ssp`` archive, an unpacked system folder or an ``.ssd`` file.
 
     An archive is unpacked into ``workdir`` (default: a new temporary folder, removed when the
-    interpreter exits). ``variant`` names another ``.ssd`` of the archive or folder than
-    ``SystemStructure.ssd``. The parameter values applied are those of the set named
-    ``parameter_set`` on every component that has one (as Ecos's ``--parameterSet`` does),
-    else each component's first set (as libcosim does); a name no component has is an error
-    that lists the names there are.
+    interpreter exits, or at once when the archive cannot be read). ``variant`` names another
+    ``.ssd`` of the archive or folder than ``SystemStructure.ssd``. The parameter values
+    applied are those of the set named ``parameter_set`` on every component that has one (as
+    Ecos's ``--parameterSet`` does), else each component's first set (as libcosim does); a
+    name no component has is an error that lists the names there are.
     """
     path = Path(path)
     if not path.exists():
@@ -409,12 +409,22 @@ def read_system(path: str | Path, workdir: str | Path | None = None,
             raise SystemDescriptionError(f"{path}: a variant applies to an .ssp or a folder")
         return _apply_set(_parse_ssd(path, path.parent), parameter_set)
     else:
-        if workdir is None:
-            root = Path(tempfile.mkdtemp(prefix="backhoe_ssp_"))
-            atexit.register(shutil.rmtree, root, True)
-        else:
-            root = Path(workdir)
-        safe_extract(path, root, "system file")
+        own = workdir is None
+        root = Path(tempfile.mkdtemp(prefix="backhoe_ssp_")) if own else Path(workdir)
+        try:
+            safe_extract(path, root, "system file")
+            return _read_root(path, root, ssd_name, parameter_set)
+        except BaseException:
+            if own:                 # a system that cannot be read keeps no folder
+                shutil.rmtree(root, ignore_errors=True)
+            raise
+        finally:
+            if own and root.exists():
+                atexit.register(shutil.rmtree, root, True)
+    return _read_root(path, root, ssd_name, parameter_set)
+
+
+def _read_root(path: Path, root: Path, ssd_name: str, parameter_set: str | None) -> SystemSpec:
     ssd_file = root / ssd_name
     if not ssd_file.exists():
         known = sorted(p.stem for p in root.glob("*.ssd"))
