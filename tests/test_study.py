@@ -197,7 +197,8 @@ def external_cluster(tmp_path):
     dask = Path(sys.executable).with_name("dask")
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
-    env = dict(os.environ, DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="0")
+    env = dict(os.environ, DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="0",
+               DASK_TEMPORARY_DIRECTORY=str(tmp_path))    # their folders, the runners' too
     procs = []
     log = open(tmp_path / "cluster.log", "wb")
     try:

@@ -243,13 +243,15 @@ class _Worker:
 
 
 class Runner:
-    """Runs jobs in worker processes, ``workers`` at a time (see the module docstring)."""
+    """Runs jobs in worker processes, ``workers`` at a time (see the module docstring). The
+    workers' folders are made in ``tmpdir`` (default: the system's temporary folder)."""
 
     def __init__(self, workers: int = 1, on_result: Callable[[dict], None] | None = None,
-                 persistent: bool = False):
+                 persistent: bool = False, tmpdir: str | Path | None = None):
         self.workers = max(1, int(workers))
         self.on_result = on_result
         self.persistent = persistent
+        self.tmpdir = tmpdir
         self.stopped_by: int | None = None
         self._pool: list[_Worker] = []      # the idle workers kept between runs (persistent)
         self._root: Path | None = None
@@ -275,10 +277,10 @@ class Runner:
         rows: dict[tuple, dict] = {}
         if self.persistent:
             if self._root is None or not self._root.is_dir():
-                self._root = Path(tempfile.mkdtemp(prefix="backhoe_runs_"))
+                self._root = Path(tempfile.mkdtemp(prefix="backhoe_runs_", dir=self.tmpdir))
             root, pool, self._pool = self._root, self._pool, []
         else:
-            root, pool = Path(tempfile.mkdtemp(prefix="backhoe_runs_")), []
+            root, pool = Path(tempfile.mkdtemp(prefix="backhoe_runs_", dir=self.tmpdir)), []
         previous = {}
         if _main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):

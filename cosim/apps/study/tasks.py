@@ -6,6 +6,7 @@ from __future__ import annotations
 import atexit
 import math
 import os
+import shutil
 import tempfile
 import threading
 import time
@@ -65,12 +66,25 @@ _RUNNERS = threading.local()
 
 def _runner() -> Runner:
     """This thread's persistent runner of one worker (a Dask worker runs one task per thread
-    at a time), closed at the end of the process."""
+    at a time), closed at the end of the process. In a Dask worker its folder is in the
+    worker's own, which Dask removes when the worker closes, and when a worker that died left
+    it, at the start of the next worker (a Dask worker's process ends without running
+    ``atexit``)."""
     runner = getattr(_RUNNERS, "runner", None)
     if runner is None:
-        runner = _RUNNERS.runner = Runner(1, persistent=True)
+        runner = _RUNNERS.runner = Runner(1, persistent=True, tmpdir=_dask_worker_folder())
         atexit.register(runner.close)
     return runner
+
+
+def _dask_worker_folder() -> str | None:
+    """The local directory of the Dask worker this runs in, or None outside a worker."""
+    try:
+        from distributed import get_worker
+
+        return get_worker().local_directory
+    except (ImportError, ValueError):
+        return None
 
 
 def stop_active_runs() -> int:
@@ -119,6 +133,7 @@ class DaskExecutor:
         self.workers = workers
         self.client = None
         self.cluster = None
+        self._scratch: Path | None = None   # the embedded cluster's folder, removed on exit
         self.startup_s = math.nan
         self.interrupted = False
 
@@ -129,23 +144,34 @@ class DaskExecutor:
         from distributed import Client, LocalCluster
 
         t0 = time.perf_counter()
-        if self.scheduler:
-            self.client = Client(self.scheduler, timeout=30)
-        else:
-            n = self.workers or os.cpu_count() or 1
-            with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
-                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                            dashboard_address=":0", silence_logs=logging.ERROR)
-            self.client = Client(self.cluster)
-            self.client.wait_for_workers(n, timeout=120)
+        try:
+            if self.scheduler:
+                self.client = Client(self.scheduler, timeout=30)
+            else:
+                n = self.workers or os.cpu_count() or 1
+                self._scratch = Path(tempfile.mkdtemp(prefix="backhoe_dask_"))
+                with dask.config.set({"distributed.scheduler.allowed-failures": 0,
+                                      "temporary-directory": str(self._scratch)}):
+                    self.cluster = LocalCluster(
+                        n_workers=n, threads_per_worker=1, processes=True,
+                        dashboard_address=":0", silence_logs=logging.ERROR)
+                self.client = Client(self.cluster)
+                self.client.wait_for_workers(n, timeout=120)
+        except BaseException:       # a cluster that did not start leaves nothing running
+            self.__exit__(None, None, None)
+            raise
         self.startup_s = time.perf_counter() - t0
         return self
 
     def __exit__(self, *exc) -> None:
-        if self.client is not None:
-            self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
+        try:
+            if self.client is not None:
+                self.client.close()
+            if self.cluster is not None:
+                self.cluster.close()
+        finally:
+            if self._scratch is not None:
+                shutil.rmtree(self._scratch, ignore_errors=True)
 
     def map(self, fn: Callable, items: Sequence, on_done: Callable[[], None] | None = None,
             on_error: Callable | None = None) -> list:
