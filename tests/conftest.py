@@ -1,7 +1,11 @@
-"""Fixtures shared by the test modules: the FMUs built once per session, the C test hosts."""
+"""Fixtures shared by the test modules: the FMUs built once per session, the C test hosts, and
+the check that no test leaves anything in the temporary folder."""
 
+import os
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -43,3 +47,54 @@ def c_host(tmp_path_factory):
     """The plain C FMI host of tests/c_host/fmi2_host.c, compiled."""
     return compile_c(HERE / "c_host" / "fmi2_host.c",
                      tmp_path_factory.mktemp("c_host") / "fmi2_host")
+
+
+# --------------------------------------------------------------- the temporary folder
+# Every test process (each xdist worker) gets a temporary folder of its own, which its
+# subprocesses inherit through TMPDIR, so that what a test leaves there is seen by that test
+# alone: an FMU unpacked and never removed is 3 MB, and a study of thousands of runs, or this
+# suite run a few hundred times, fills a disk with them.
+_TMP: dict[str, Path] = {}
+
+
+def pytest_configure(config):
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "master")
+    tmp = Path(tempfile.mkdtemp(prefix=f"backhoe-tests-{worker}-"))
+    _TMP.update(tmp=tmp, previous=os.environ.get("TMPDIR"))
+    os.environ["TMPDIR"] = str(tmp)
+    tempfile.tempdir = str(tmp)
+
+
+def pytest_unconfigure(config):
+    tmp = _TMP.pop("tmp", None)
+    if tmp is None:
+        return
+    tempfile.tempdir = None
+    if _TMP.get("previous") is None:
+        os.environ.pop("TMPDIR", None)
+    else:
+        os.environ["TMPDIR"] = _TMP["previous"]
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+@pytest.fixture(autouse=True)
+def leaves_no_temporary_files():
+    """Fail a test that leaves files or folders in the temporary folder (its own and those of
+    the library calls and subprocesses it makes); what it left is removed."""
+    tmp = _TMP["tmp"]
+    before = set(os.listdir(tmp))
+    yield
+    left = sorted(set(os.listdir(tmp)) - before - {f"pytest-of-{_user()}"})
+    for name in left:
+        path = tmp / name
+        shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+    assert not left, f"the test left {len(left)} entries in the temporary folder: {left[:10]}"
+
+
+def _user() -> str:
+    import getpass
+
+    try:
+        return getpass.getuser()
+    except (KeyError, OSError):
+        return "unknown"

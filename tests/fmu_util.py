@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import shutil
+import weakref
+
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import (
     FMU2Slave,
@@ -15,11 +18,15 @@ from fmpy.fmi2 import free as _free
 
 
 class Fmu:
-    """One FMU instance with name-based get/set and captured log messages."""
+    """One FMU instance with name-based get/set and captured log messages. Unless it is given
+    the folder the FMU is unpacked in, it unpacks the FMU itself and removes that folder when it
+    is closed (or, never closed, when it is collected)."""
 
     def __init__(self, path, instance_name: str, unzip_dir=None):
         self.md = read_model_description(str(path))
         self.dir = unzip_dir or extract(str(path))
+        self._remove = (weakref.finalize(self, shutil.rmtree, self.dir, True)
+                        if unzip_dir is None else None)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.types = {v.name: v.type for v in self.md.modelVariables}
         self.messages: list[tuple[int, str]] = []
@@ -63,6 +70,10 @@ class Fmu:
             if terminate:
                 self.fmu.terminate()
         finally:
-            self.fmu.freeInstance()
+            try:
+                self.fmu.freeInstance()
+            finally:
+                if self._remove is not None:
+                    self._remove()
 
 
