@@ -15,7 +15,8 @@ Where the compiled modules come from, in this order:
 2. otherwise, in a source tree or an installed package with Cython and a C compiler, each
    kernel is compiled once into ``${XDG_CACHE_HOME:-~/.cache}/backhoe-cosim/kernels/<digest>/``
    (``$BACKHOE_COSIM_KERNELS`` overrides the folder); the digest covers the ``.py`` and ``.pxd``,
-   Cython's version, the flags, the Python ABI and the machine.
+   Cython's version, the flags, the Python ABI and the machine. The folder keeps the
+   :data:`components.cache.KEEP` digests used last.
 
 When neither works (no Cython, no compiler or headers, Python 3.10 - the generated code needs
 the 3.11 stable ABI for its typed buffers -, a module that does not load, not CPython), the
@@ -44,7 +45,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from types import ModuleType
 
-from .cache import cache_folder
+from .cache import cache_folder, prune, used
 
 HERE = Path(__file__).resolve().parent
 SOURCES = HERE / "kernels"
@@ -261,6 +262,8 @@ def _load() -> None:
         folder = cache_dir() / digest()
         if not all((folder / f"{n}{SUFFIX}").exists() for n in KERNELS):
             compile_kernels(folder)
+            prune(cache_dir())
+        used(folder)
         _loaded = _open_all(folder)
         _reason = f"compiled kernels from {folder}"
     except (ImportError, OSError, RuntimeError) as exc:

@@ -370,7 +370,8 @@ def compile_binary(dest: Path, extra_flags: tuple[str, ...] = (),
     libraries it builds for a target (mingw-w64's for Windows: about 5 minutes of one core)
     by the folder zig is installed in, so every new virtual environment would build them
     again; this cache is keyed by zig's version instead. Concurrent builds of the same binary
-    (the test workers) wait for one compile."""
+    (the test workers) wait for one compile. The cache keeps the
+    :data:`components.cache.KEEP` binaries used last."""
     dest = Path(dest)
     if platform != PLATFORM and platform not in CROSS_PLATFORMS:
         raise PackagingError(f"unknown FMU platform {platform!r}; known: "
@@ -383,8 +384,9 @@ def compile_binary(dest: Path, extra_flags: tuple[str, ...] = (),
                              f"pip install ziglang")
     cached = (cross_cache_dir() / cross_digest(platform, extra_flags, zig)
               / f"pyfmi2{SUFFIXES[platform]}")
-    from components.cache import folder_lock
+    from components.cache import folder_lock, prune, used
 
+    compiled = False
     with folder_lock(cached.parent):
         if not cached.exists():
             part = cached.with_name(f".{cached.name}.{uuid.uuid4().hex}")
@@ -393,7 +395,11 @@ def compile_binary(dest: Path, extra_flags: tuple[str, ...] = (),
                 part.replace(cached)
             finally:
                 part.unlink(missing_ok=True)
-    shutil.copyfile(cached, dest)
+            compiled = True
+        shutil.copyfile(cached, dest)
+        used(cached.parent)
+    if compiled:
+        prune(cross_cache_dir())
     return dest
 
 

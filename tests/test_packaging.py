@@ -136,3 +136,41 @@ def test_a_failed_cross_compile_leaves_nothing_in_the_cache(fake_cross, tmp_path
     with pytest.raises(PackagingError, match="win64"):
         packaging.compile_binary(tmp_path / "a.dll", (), "win64")
     assert not [p for p in (tmp_path / "cache").rglob("*") if p.is_file() and p.name != ".lock"]
+
+
+def test_the_cross_cache_keeps_the_binaries_used_last(fake_cross, tmp_path, monkeypatch):
+    """Beyond KEEP entries the least recently used go, when a new one is compiled; using an
+    entry (copying a binary from it) makes it recent; an entry being built (locked) stays."""
+    import os
+
+    from components import cache
+
+    packaging, calls = fake_cross
+    monkeypatch.setattr(cache, "KEEP", 2)
+    root = tmp_path / "cache"
+
+    def entries():
+        return {p.name for p in root.iterdir()}
+
+    def age(entry_names, seconds):
+        for i, name in enumerate(sorted(entry_names)):
+            os.utime(root / name, (seconds + i, seconds + i))
+
+    packaging.compile_binary(tmp_path / "a.dll", (), "win64")
+    win = entries()
+    packaging.compile_binary(tmp_path / "b.dylib", (), "darwin64")
+    mac = entries() - win
+    age(win, 1000)
+    age(mac, 2000)
+    packaging.compile_binary(tmp_path / "a.dll", (), "win64")    # used: the newest now
+    assert len(calls) == 2
+    packaging.compile_binary(tmp_path / "c.dylib", (), "aarch64-darwin")
+    arm = entries() - win - mac
+    assert entries() == win | arm, "the least recently used (darwin64) was not the one to go"
+    # an entry whose lock is held is not removed
+    age(win, 1000)
+    with cache.folder_lock(root / next(iter(win))):
+        packaging.compile_binary(tmp_path / "d.dll", ("-Werror",), "win64")
+    assert win <= entries() and len(entries()) == 3
+    assert cache.prune(root) == [root / next(iter(win))]
+    assert len(calls) == 4

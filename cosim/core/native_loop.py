@@ -27,7 +27,7 @@ import tempfile
 from ctypes import POINTER, Structure, c_double, c_int, c_long, c_size_t, c_void_p
 from pathlib import Path
 
-from components.cache import cache_folder
+from components.cache import cache_folder, prune, used
 from components.native import c_compiler, switch
 
 SOURCE = Path(__file__).resolve().parent / "native" / "master_loop.c"
@@ -107,10 +107,13 @@ def _load() -> None:
     global _lib, _reason, _tried
     _tried = True
     try:
-        folder = cache_folder("BACKHOE_COSIM_MASTER", "master") / digest()
+        root = cache_folder("BACKHOE_COSIM_MASTER", "master")
+        folder = root / digest()
         path = folder / f"master_loop{SUFFIX}"
         if not path.exists():
             compile_loop(folder)
+            prune(root)
+        used(folder)
         # PyDLL: the loop holds the GIL, so a Python FMU's calls need not take it back each
         lib = ctypes.PyDLL(str(path))
         run = lib.backhoe_master_run
