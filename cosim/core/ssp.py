@@ -413,14 +413,14 @@ def read_system(path: str | Path, workdir: str | Path | None = None,
         root = Path(tempfile.mkdtemp(prefix="backhoe_ssp_")) if own else Path(workdir)
         try:
             safe_extract(path, root, "system file")
-            return _read_root(path, root, ssd_name, parameter_set)
+            system = _read_root(path, root, ssd_name, parameter_set)
         except BaseException:
             if own:                 # a system that cannot be read keeps no folder
                 shutil.rmtree(root, ignore_errors=True)
             raise
-        finally:
-            if own and root.exists():
-                atexit.register(shutil.rmtree, root, True)
+        if own:
+            atexit.register(shutil.rmtree, root, True)
+        return system
     return _read_root(path, root, ssd_name, parameter_set)
 
 
