@@ -50,51 +50,35 @@ def c_host(tmp_path_factory):
 
 
 # --------------------------------------------------------------- the temporary folder
-# Every test process (each xdist worker) gets a temporary folder of its own, which its
-# subprocesses inherit through TMPDIR, so that what a test leaves there is seen by that test
-# alone: an FMU unpacked and never removed is 3 MB, and a study of thousands of runs, or this
-# suite run a few hundred times, fills a disk with them.
-_TMP: dict[str, Path] = {}
-
-
-def pytest_configure(config):
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "master")
-    tmp = Path(tempfile.mkdtemp(prefix=f"backhoe-tests-{worker}-"))
-    _TMP.update(tmp=tmp, previous=os.environ.get("TMPDIR"))
-    os.environ["TMPDIR"] = str(tmp)
-    tempfile.tempdir = str(tmp)
-
-
-def pytest_unconfigure(config):
-    tmp = _TMP.pop("tmp", None)
-    if tmp is None:
-        return
+@pytest.fixture(scope="session", autouse=True)
+def private_temporary_folder(tmp_path_factory):
+    """A temporary folder for this test process (each xdist worker) alone, which the hosts,
+    workers and subprocesses its tests start inherit through TMPDIR, so that what a test
+    leaves there is seen by that test alone: an FMU unpacked and never removed is 3 MB, and a
+    study of thousands of runs, or this suite run a few hundred times, fills a disk with
+    them. pytest's own folders (``tmp_path``) stay where pytest keeps them, for three runs."""
+    tmp_path_factory.getbasetemp()      # made now, in the system's temporary folder
+    previous = os.environ.get("TMPDIR")
+    tmp = Path(tempfile.mkdtemp(prefix="backhoe-tests-"))
+    os.environ["TMPDIR"] = tempfile.tempdir = str(tmp)
+    yield tmp
     tempfile.tempdir = None
-    if _TMP.get("previous") is None:
+    if previous is None:
         os.environ.pop("TMPDIR", None)
     else:
-        os.environ["TMPDIR"] = _TMP["previous"]
+        os.environ["TMPDIR"] = previous
     shutil.rmtree(tmp, ignore_errors=True)
 
 
 @pytest.fixture(autouse=True)
-def leaves_no_temporary_files():
+def leaves_no_temporary_files(private_temporary_folder):
     """Fail a test that leaves files or folders in the temporary folder (its own and those of
     the library calls and subprocesses it makes); what it left is removed."""
-    tmp = _TMP["tmp"]
+    tmp = private_temporary_folder
     before = set(os.listdir(tmp))
     yield
-    left = sorted(set(os.listdir(tmp)) - before - {f"pytest-of-{_user()}"})
+    left = sorted(set(os.listdir(tmp)) - before)
     for name in left:
         path = tmp / name
         shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
     assert not left, f"the test left {len(left)} entries in the temporary folder: {left[:10]}"
-
-
-def _user() -> str:
-    import getpass
-
-    try:
-        return getpass.getuser()
-    except (KeyError, OSError):
-        return "unknown"
