@@ -59,6 +59,13 @@ def test_records_are_typed_and_checked(form):
     with pytest.raises(ValueError, match="ArmConstants: kinematics needs 22"):
         m.ArmConstants([0.0] * 21, [0.0] * 19, [(0.0,) * 5] * 4, [(0.0,) * 5] * 4,
                        [(0.0, 1.0)] * 4, 1.7)
+    pump = PowerUnit(native=form == "compiled").constants
+    with pytest.raises(ValueError, match="RigHydraulics: 4 drives and 4 offsets, got 3"):
+        h.RigHydraulics(pump, [c] * 3, [4, 9, 14], 19)
+    with pytest.raises(TypeError, match="drives must be DriveConstants, got PumpConstants"):
+        h.RigHydraulics(pump, [c, c, c, pump], [4, 9, 14, 19], 24)
+    with pytest.raises(TypeError, match="pump must be PumpConstants, got DriveConstants"):
+        h.RigHydraulics(c, [c] * 4, [4, 9, 14, 19], 24)
     arm = Arm(native=form == "compiled")
     spool = h.SpoolStep(1, 1e-3, [0.0] * 9, [0.0] * 3)
     if form == "compiled":   # the compiled kernels check the type of every record

@@ -150,3 +150,16 @@ cdef class PumpStepper:
                am=double, q_p=double, rel=double, dz=double, w=double)
 cpdef void pump_rates(PumpConstants c, const double[::1] y, Py_ssize_t i0, double q_load,
                       double[::1] dy) except *
+
+
+cdef class RigHydraulics:
+    cdef public PumpConstants pump
+    cdef public list drives
+    cdef public Py_ssize_t offsets[4]
+    cdef public Py_ssize_t ix
+    cdef public double u[4]
+    cdef public double f[4]
+
+
+@cython.locals(p_s=double, ix=Py_ssize_t, q_s=double, i=Py_ssize_t, f=double, q=double)
+cpdef void rig_rates(RigHydraulics r, const double[::1] y, double[::1] dy) except *

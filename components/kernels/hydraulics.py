@@ -711,3 +711,45 @@ def pump_rates(c, y, i0, q_load, dy):
     dy[i0 + 1] = ad_
     dy[i0 + 2] = w * w * (u - al) - 2.0 * c.zeta * w * ad_
     dy[i0 + 3] = dz
+
+
+# ---------------------------------------------------------------------------- the rig
+class RigHydraulics:
+    """The power unit and the four drives as parts of one state vector (the monolithic
+    reference, :mod:`cosim.reference.rates`): their constants, where each drive's states start
+    (``offsets``) and where the strokes ``x`` and velocities ``v`` start (``ix``, ``ix + 4``);
+    the held valve commands ``u`` and, out of :func:`rig_rates`, the cylinder forces ``f``."""
+
+    def __init__(self, pump, drives, offsets, ix):
+        if len(drives) != 4 or len(offsets) != 4:
+            raise ValueError(f"RigHydraulics: 4 drives and 4 offsets, got {len(drives)} and "
+                             f"{len(offsets)}")
+        if not isinstance(pump, PumpConstants):
+            raise TypeError(f"RigHydraulics: pump must be PumpConstants, got "
+                            f"{type(pump).__name__}")
+        for d in drives:
+            if not isinstance(d, DriveConstants):
+                raise TypeError(f"RigHydraulics: drives must be DriveConstants, got "
+                                f"{type(d).__name__}")
+        self.pump = pump
+        self.drives = list(drives)
+        self.offsets = [int(i) for i in offsets]
+        self.ix = ix
+        self.u = [0.0] * 4
+        self.f = [0.0] * 4
+
+
+def rig_rates(r, y, dy):
+    """The hydraulic part of the rig's continuous form: ``dy`` of the power unit's states
+    (``y[0:4]``, :func:`pump_rates`) and of each drive's (:func:`drive_rates`), the drives'
+    supply flows summed in their order into the pump's load; the cylinder forces into
+    ``r.f``."""
+    p_s = y[0]
+    ix = r.ix
+    q_s = 0.0
+    for i in range(4):
+        f, q = drive_rates(r.drives[i], y, r.offsets[i], r.u[i], p_s, y[ix + i], y[ix + 4 + i],
+                           dy)
+        r.f[i] = f
+        q_s += q
+    pump_rates(r.pump, y, 0, q_s, dy)

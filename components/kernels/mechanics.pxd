@@ -258,3 +258,9 @@ cdef class LoadStepper:
 
     @cython.locals(values='double[::1]')
     cpdef int read(self) except -1
+
+
+@cython.locals(tool=(double, double, double, double), pallet=bint)
+cpdef void rig_arm_rates(ArmConstants c, ArmWork w, LoadConstants lc, LoadState st, Terms T,
+                         const double[::1] y, Py_ssize_t ix, Py_ssize_t il,
+                         double[::1] dy) except *

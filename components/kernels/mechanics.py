@@ -1085,3 +1085,23 @@ class LoadStepper:
                                              values[self.inputs[3]])
         self.read_count += 1
         return 0
+
+
+# ---------------------------------------------------------------------------- the rig
+def rig_arm_rates(c, w, lc, st, T, y, ix, il, dy):
+    """The arm's and the load's part of the rig's continuous form (the monolithic reference,
+    :mod:`cosim.reference.rates`): ``dy[ix:ix + 8]`` of the arm (:func:`arm_rates`) under the
+    cylinder forces held in ``w.f`` and the load's force (:func:`load_force_y`) at the tool
+    point of ``y`` (:func:`arm_tool`, with ``T``); with the pallet, whose height and velocity
+    are ``y[il], y[il + 1]`` (copied into ``st``), their rates too."""
+    tool = arm_tool(c, y, ix, T)
+    pallet = lc.kind == LOAD_PALLET
+    if pallet:
+        st.y = y[il]
+        st.v = y[il + 1]
+    w.fx = 0.0
+    w.fy = load_force_y(lc, st, tool[1], tool[3])
+    arm_rates(c, w, y, ix, dy)
+    if pallet:
+        dy[il] = st.v
+        dy[il + 1] = pallet_accel(lc, tool[1], tool[3], st.y, st.v)

@@ -1,6 +1,8 @@
-"""The rig's right-hand side for the monolithic reference, composed of the components'
-public kernels (no arithmetic of its own: the drives' ``drive_rates``, the power unit's
-``pump_rates``, the arm's ``arm_tool`` and ``arm_rates``, the loads' forces and motion)."""
+"""The rig's right-hand side for the monolithic reference, composed of the components' public
+kernels (no arithmetic of its own): the hydraulic part, :func:`~components.kernels.hydraulics.
+rig_rates` (the drives' ``drive_rates`` and the power unit's ``pump_rates``), then the arm's
+and the load's, :func:`~components.kernels.mechanics.rig_arm_rates` (``arm_tool``, the load's
+force and motion, ``arm_rates``): two calls into the compiled kernels per evaluation."""
 
 from __future__ import annotations
 
@@ -17,8 +19,8 @@ class LoadForm:
     """A load of :mod:`components.loads` as a part of the monolithic system: its force on the
     tool from the system's state and, for the pallet, its two states' rates."""
 
-    def __init__(self, kind: str, params=None):
-        self.model = make_load(kind, params)
+    def __init__(self, kind: str, params=None, native: bool | None = None):
+        self.model = make_load(kind, params, native=native)
         self.pallet = isinstance(self.model, PalletLoad)
         self.chain = isinstance(self.model, ChainLoad)
         if not (self.pallet or self.chain or type(self.model) is NoLoad):
@@ -40,10 +42,6 @@ class LoadForm:
             return 0.0, self.model.vertical_force(tool[1])
         return 0.0, 0.0
 
-    def rates(self, tool, y, il: int, dy) -> None:
-        if self.pallet:
-            dy[il], dy[il + 1] = self.model.rhs((y[il], y[il + 1]), tool[1], tool[3])
-
     def atol(self, atol_position: float, atol_velocity: float) -> list[float]:
         return [atol_position, atol_velocity] if self.pallet else []
 
@@ -51,9 +49,9 @@ class LoadForm:
 class SystemRates:
     """The rig's right-hand side, composed of the components' public kernels.
 
-    State ``[hpu(4) | drive_0 | ... | drive_3 | x(4) v(4) | load]``. The valve commands are
-    held in :attr:`commands` (the delayed ZOH commands of the running sample). The drives,
-    the power unit and the arm must compute with the same form of the kernels (all compiled or
+    State ``[hpu(4) | drive_0 | ... | drive_3 | x(4) v(4) | load]``. The valve commands (the
+    delayed ZOH commands of the running sample) are held by :meth:`hold`. The drives, the power
+    unit, the arm and the load must compute with the same form of the kernels (all compiled or
     all interpreted); the compiled forms need the state as a float64 array.
     """
 
@@ -62,8 +60,9 @@ class SystemRates:
         self.hydraulics = hpu.kernel
         self.mechanics = arm.kernel
         forms = {is_compiled(self.hydraulics), is_compiled(self.mechanics),
-                 *(is_compiled(d.kernel) for d in self.drives)}
-        if len(forms) != 1 or any(d.kernel is not self.hydraulics for d in self.drives):
+                 is_compiled(load.model.kernel), *(is_compiled(d.kernel) for d in self.drives)}
+        if (len(forms) != 1 or any(d.kernel is not self.hydraulics for d in self.drives)
+                or load.model.kernel is not self.mechanics):
             raise ParameterError("the reference's components must all use the same kernels "
                                  "(compiled or Python)")
         self.compiled = forms.pop()
@@ -75,12 +74,17 @@ class SystemRates:
         self.ix = n
         self.il = n + 8
         self.n_states = self.il + load.n_states
-        self.commands = [0.0] * len(self.drives)
-        self._drive_constants = [d.constants for d in self.drives]
-        self._pump_constants = hpu.constants
+        self._rig = self.hydraulics.RigHydraulics(hpu.constants,
+                                                  [d.constants for d in self.drives],
+                                                  self.offsets, self.ix)
         self._work = self.mechanics.ArmWork()
         self._terms = self.mechanics.Terms()
-        self._forces = [0.0] * 4
+        self._load = load.model.constants
+        self._load_state = self.mechanics.LoadState(0.0, 0.0)
+
+    def hold(self, commands) -> None:
+        """Hold the four valve commands (%) until the next call."""
+        self._rig.u = [float(u) for u in commands]
 
     def tool(self, y) -> tuple[float, float, float, float]:
         """Tool point ``(x, y, vx, vy)`` of the state ``y``."""
@@ -89,27 +93,12 @@ class SystemRates:
     def __call__(self, y, dy) -> None:
         """``dy`` (filled) of the state ``y``; with the compiled kernels both float64 arrays,
         with the Python ones any sequences of floats (``dy`` a list)."""
-        drive_rates = self.hydraulics.drive_rates
-        ix = self.ix
-        offsets = self.offsets
-        commands = self.commands
-        p_s = y[0]
-        forces = self._forces
-        q_s = 0.0
-        for i, c in enumerate(self._drive_constants):
-            forces[i], q = drive_rates(c, y, offsets[i], commands[i], p_s, y[ix + i],
-                                       y[ix + 4 + i], dy)
-            q_s += q
-        self.hydraulics.pump_rates(self._pump_constants, y, 0, q_s, dy)
-        mech = self.mechanics
-        ac = self.arm.constants
-        tool = mech.arm_tool(ac, y, ix, self._terms)
+        rig = self._rig
+        self.hydraulics.rig_rates(rig, y, dy)
         w = self._work
-        w.f = forces
-        w.fx, w.fy = self.load.force(tool, y, self.il)
-        mech.arm_rates(ac, w, y, ix, dy)
-        if self.load.n_states:
-            self.load.rates(tool, y, self.il, dy)
+        w.f = rig.f
+        self.mechanics.rig_arm_rates(self.arm.constants, w, self._load, self._load_state,
+                                     self._terms, y, self.ix, self.il, dy)
 
     def evaluate(self, y: np.ndarray) -> np.ndarray:
         """The derivative of the state ``y`` as a new array."""

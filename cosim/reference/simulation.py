@@ -3,9 +3,10 @@
 This is the yardstick for the co-simulation. All continuous parts - power unit, the four
 valve-cylinder drives, the arm and the load - are one ODE system (:class:`SystemRates`),
 composed of the components' public kernels (the continuous forms ``drive_rates`` and
-``pump_rates`` of :mod:`components.kernels.hydraulics`, ``tool`` and ``accel`` of
-:mod:`components.kernels.mechanics`, the loads' ``tension``/``rhs``: the same code the FMUs
-step with, compiled when the components are) and integrated at tight tolerances by a well-kept
+``pump_rates`` of :mod:`components.kernels.hydraulics`, gathered by its ``rig_rates``;
+``arm_tool``, ``arm_rates`` and the loads' forces of :mod:`components.kernels.mechanics`,
+gathered by its ``rig_arm_rates``: the same code the FMUs step with, compiled when the
+components are) and integrated at tight tolerances by a well-kept
 stiff solver: SUNDIALS' CVODE (variable-order BDF with a dense Newton solve, through
 scikit-sundae; the default) or scipy's Radau IIA (``integrator="scipy"``).
 
@@ -157,7 +158,7 @@ class ReferenceSimulation:
             x0[i] = settings.get("arm", {}).get(name, x0[i])
         self.x0 = tuple(float(a) for a in x0)
         self.arm = Arm(self.arm_params, x0=self.x0, native=self.native)
-        self.load = LoadForm(sc.load, built("load"))
+        self.load = LoadForm(sc.load, built("load"), native=self.native)
         self.ctrl = make_controller(self.controller, built("ctrl"), x_hold=self.x0)
         self.rates = SystemRates(self.hpu, self.drives, self.arm, self.load)
         self.n_states = self.rates.n_states
@@ -230,7 +231,7 @@ class ReferenceSimulation:
             self.rates, rtol, atol, self.max_steps_per_sample)
         keep = max(self._delays) + 1
         u_hist: deque[list[float]] = deque(maxlen=keep)   # the commands the delays still need
-        commands = self.rates.commands
+        held = [0.0] * len(self.drives)
         error = None
         for k in range(n + 1):
             t = k * SAMPLE_TIME
@@ -243,7 +244,8 @@ class ReferenceSimulation:
                 break
             u_hist.append(u)
             for i, dk in enumerate(self._delays):
-                commands[i] = u_hist[-1 - dk][i] if k >= dk else 0.0
+                held[i] = u_hist[-1 - dk][i] if k >= dk else 0.0
+            self.rates.hold(held)
             try:
                 y = solver.advance(t, t + SAMPLE_TIME, y)
             except (SimulationError, ValueError, ArithmeticError) as exc:
