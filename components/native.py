@@ -171,7 +171,8 @@ def compile_kernels(dest: Path) -> list[Path]:
 
     Raises :class:`RuntimeError` naming what is missing, a compiler that cannot build an
     extension module (a one-line probe, compiled first), or Cython's or the compiler's
-    complaint (of the first kernel in :data:`KERNELS` that failed).
+    complaint (of the first kernel in :data:`KERNELS` that failed; the kernels not started by
+    then are not compiled).
     """
     cc = _check_toolchain()
     dest = Path(dest)
@@ -189,7 +190,11 @@ def compile_kernels(dest: Path) -> list[Path]:
         workers = min(len(KERNELS), os.cpu_count() or 1)
         with ThreadPoolExecutor(max_workers=workers) as pool:
             jobs = [pool.submit(_compile_one, name, Path(tmp), dest, cc) for name in KERNELS]
-            return [job.result() for job in jobs]
+            try:
+                return [job.result() for job in jobs]
+            except BaseException:
+                pool.shutdown(cancel_futures=True)   # the kernels not started are not compiled
+                raise
 
 
 def _compile_one(name: str, tmp: Path, dest: Path, cc: list[str]) -> Path:

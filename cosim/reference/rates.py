@@ -77,6 +77,7 @@ class SystemRates:
         self._rig = self.hydraulics.RigHydraulics(hpu.constants,
                                                   [d.constants for d in self.drives],
                                                   self.offsets, self.ix)
+        self._arm = arm.constants
         self._work = self.mechanics.ArmWork()
         self._terms = self.mechanics.Terms()
         self._load = load.model.constants
@@ -88,7 +89,7 @@ class SystemRates:
 
     def tool(self, y) -> tuple[float, float, float, float]:
         """Tool point ``(x, y, vx, vy)`` of the state ``y``."""
-        return tuple(self.mechanics.arm_tool(self.arm.constants, y, self.ix, self._terms))
+        return tuple(self.mechanics.arm_tool(self._arm, y, self.ix, self._terms))
 
     def __call__(self, y, dy) -> None:
         """``dy`` (filled) of the state ``y``; with the compiled kernels both float64 arrays,
@@ -97,8 +98,8 @@ class SystemRates:
         self.hydraulics.rig_rates(rig, y, dy)
         w = self._work
         w.f = rig.f
-        self.mechanics.rig_arm_rates(self.arm.constants, w, self._load, self._load_state,
-                                     self._terms, y, self.ix, self.il, dy)
+        self.mechanics.rig_arm_rates(self._arm, w, self._load, self._load_state, self._terms,
+                                     y, self.ix, self.il, dy)
 
     def evaluate(self, y: np.ndarray) -> np.ndarray:
         """The derivative of the state ``y`` as a new array."""

@@ -69,8 +69,7 @@ class Cvode:
         n = rates.n_states
         self._dy = np.empty(n)
         if rates.compiled:
-            def f(y, dy):
-                rates(y, dy)
+            f = rates
         else:
             def f(y, dy):
                 out = [0.0] * n
