@@ -4,9 +4,10 @@ The spool transfer functions of eqs. B.6, B.8 and B.13 are realised as a small l
 space ``s' = A s + B u, x_v = C s`` (unity static gain). Over a step with the command held the
 update ``s+ = Ad s + Bd u`` is exact (zero-order-hold discretisation, computed once per step
 size with the matrix exponential), so the spool costs a 3x3 product per step whatever its
-bandwidth (:func:`expm`: scaling and squaring, numpy only, so that the FMUs need no scipy at
-run time). The pure delays (4WRKE 8 ms, eq. B.8, and the optional command delay of section 3.2)
-act on the command and are handled by the drive (:mod:`components.drive`).
+bandwidth (:func:`expm`: scaling and squaring in Python's arithmetic, so that the FMUs need no
+scipy at run time and give the same bits with every BLAS). The pure delays (4WRKE 8 ms, eq.
+B.8, and the optional command delay of section 3.2) act on the command and are handled by the
+drive (:mod:`components.drive`).
 
 Spool saturation: the spool stroke is limited to +-100 %. The flow uses the clipped position
 ``clip(C s, -100, 100)``; the linear state itself is not reset, so the fixed-step drive and the
@@ -66,25 +67,69 @@ def expm(a: np.ndarray) -> np.ndarray:
     the [6/6] approximant is accurate to double precision (Higham 2005, theta_6 = 0.78), and
     the result squared ``s`` times. Agrees with :func:`scipy.linalg.expm` to round-off on the
     valve and pump matrices (tested); used instead of it so that the FMUs need only numpy.
+
+    The arithmetic is Python's, in a fixed order (products summed by :func:`math.fsum`,
+    Gaussian elimination with partial pivoting), not numpy's ``@`` and ``linalg.solve``: those
+    go to the BLAS and LAPACK numpy was built with, whose kernel is chosen for the processor at
+    run time (``OPENBLAS_CORETYPE`` overrides it) and rounds differently from one kernel to
+    the next. A drive's zero-order hold then differed in the last bit between two hosts on
+    one machine, and so did every step after it. The matrices are at most 5 x 5 and made once
+    per step size.
     """
     a = np.asarray(a, dtype=float)
-    norm = float(np.abs(a).sum(axis=0).max()) if a.size else 0.0
+    n = a.shape[0]
+    if a.shape != (n, n):
+        raise ValueError(f"expm: matrix must be square, got shape {a.shape}")
+    rows = a.tolist()
+    norm = max((math.fsum(abs(r[j]) for r in rows) for j in range(n)), default=0.0)
     if not math.isfinite(norm):
         raise ValueError("expm: matrix has non-finite entries")
     s = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
-    x = a / 2.0 ** s
-    eye = np.eye(a.shape[0])
+    x = [[v / 2.0 ** s for v in r] for r in rows]
+    eye = [[float(i == j) for j in range(n)] for i in range(n)]
     power = eye
-    num = _PADE6[0] * eye
-    den = _PADE6[0] * eye
+    num = [r[:] for r in eye]
+    den = [r[:] for r in eye]
     for k in range(1, 7):
-        power = power @ x
-        num = num + _PADE6[k] * power
-        den = den + (-1.0) ** k * _PADE6[k] * power
-    e = np.linalg.solve(den, num)
+        power = _matmul(power, x)
+        c = _PADE6[k]
+        sign = -c if k % 2 else c
+        for i in range(n):
+            for j in range(n):
+                num[i][j] += c * power[i][j]
+                den[i][j] += sign * power[i][j]
+    e = _solve(den, num)
     for _ in range(s):
-        e = e @ e
-    return e
+        e = _matmul(e, e)
+    return np.array(e, dtype=float).reshape(n, n)
+
+
+def _matmul(x: list[list[float]], y: list[list[float]]) -> list[list[float]]:
+    cols = list(zip(*y, strict=True))
+    return [[math.fsum(p * q for p, q in zip(r, c, strict=True)) for c in cols] for r in x]
+
+
+def _solve(a: list[list[float]], b: list[list[float]]) -> list[list[float]]:
+    """``a^-1 b`` by Gaussian elimination with partial pivoting (``a`` well conditioned: the
+    Pade denominator of a matrix of norm <= 0.5)."""
+    n = len(a)
+    m = [ra[:] + rb[:] for ra, rb in zip(a, b, strict=True)]
+    for k in range(n):
+        p = max(range(k, n), key=lambda i: abs(m[i][k]))
+        if m[p][k] == 0.0:
+            raise ValueError("expm: singular Pade denominator")
+        m[k], m[p] = m[p], m[k]
+        for i in range(k + 1, n):
+            f = m[i][k] / m[k][k]
+            if f != 0.0:
+                m[i] = [v - f * w for v, w in zip(m[i], m[k], strict=True)]
+    for k in reversed(range(n)):
+        row = m[k]
+        for i in range(k):
+            f = m[i][k] / row[k]
+            if f != 0.0:
+                m[i] = [v - f * w for v, w in zip(m[i], row, strict=True)]
+    return [[v / m[i][i] for v in m[i][n:]] for i in range(n)]
 
 
 def discretise(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:

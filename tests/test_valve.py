@@ -130,6 +130,49 @@ def test_spool_frequency_response_matches_bode(name, f):
     assert np.max(np.abs(got[tail] - expect[tail])) < 0.02 * 10.0
 
 
+_HOLDS = r"""
+from components.drive import ValveCylinder
+from components.parameters.names import CYLINDERS
+from components.power_unit import PowerUnit
+out = []
+for name in CYLINDERS:
+    d = ValveCylinder(name)
+    d.initialize(p_s=180e5, x=0.5 * d.stroke, force=0.0, u=5.0)
+    for k in range(100):
+        d.step(5.0, 180e5, 0.5 * d.stroke, 0.0, 1e-3)
+    out.append((d.x_v, d.q_s, d.p_a, d.p_b))
+pu = PowerUnit()
+pu.initialize(q_load=1.2e-3)
+for k in range(100):
+    pu.step(1.2e-3, 1e-3)
+out.append(pu.get_state())
+print(repr(out))
+"""
+
+
+def test_the_zero_order_holds_are_the_same_with_every_blas_kernel():
+    """numpy's BLAS picks its kernel for the processor at run time (OpenBLAS:
+    ``OPENBLAS_CORETYPE``), and kernels round differently; the drives and the pump, made and
+    stepped under three kernels, give the same bits (before, two hosts on one machine, one
+    with ``OPENBLAS_CORETYPE`` set, gave drives different in the last bit)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    outputs = set()
+    for core in (None, "Prescott", "Haswell"):
+        env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+        if core:
+            env["OPENBLAS_CORETYPE"] = core
+        proc = subprocess.run([sys.executable, "-c", _HOLDS], env=env, cwd=root,
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        outputs.add(proc.stdout)
+    assert len(outputs) == 1, outputs
+
+
 def test_expm_matches_scipy_on_the_valve_and_pump_matrices():
     """The numpy scaling-and-squaring exponential (the FMUs need no scipy) gives the exact
     zero-order hold of scipy.linalg.expm to round-off, on every spool and the swash plate."""
