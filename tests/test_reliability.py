@@ -152,8 +152,10 @@ def test_an_interrupt_stops_a_campaign_within_seconds(built, tmp_path, sig, code
     out, tmp = tmp_path / "out", tmp_path / "tmp"
     tmp.mkdir()
     env = dict(os.environ, TMPDIR=str(tmp))
+    # 120 s runs: on a fast machine the thesis' 12-20 s runs can all be over within the wait
     p = subprocess.Popen([sys.executable, "-m", "cosim", "campaign", "--out", str(out),
-                          "--ssp", str(built["ssp"]), "--no-progress", "--jobs", "2"],
+                          "--ssp", str(built["ssp"]), "--no-progress", "--jobs", "2",
+                          "--duration", "120"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
     deadline = time.monotonic() + 60
     workers: set[int] = set()
@@ -168,13 +170,39 @@ def test_an_interrupt_stops_a_campaign_within_seconds(built, tmp_path, sig, code
     stopped = time.monotonic() - t0
     assert p.returncode == code, err
     assert stopped < 3.0, stopped
-    entries = summary(out)
-    assert entries and all(r["status"] == "interrupted" for r in entries.values())
-    for s, r in entries.items():
-        assert r["csv"].endswith(".partial.csv") and "interrupted at t" in r["error"]
-        assert not (out / f"{s}_{r['controller']}.png").exists()
+    runs = json.loads((out / "summary.json").read_text())["runs"]
+    assert any(r["status"] == "interrupted" for r in runs), runs     # runs were in flight
+    for r in runs:
+        png = out / f"{r['scenario']}_{r['controller']}.png"
+        if r["status"] == "interrupted":
+            assert r["csv"].endswith(".partial.csv") and "interrupted at t" in r["error"]
+            assert not png.exists()
+        else:            # finished before the signal (a fast machine): kept whole
+            assert r["status"] == "complete" and png.exists(), r
     assert not list(out.glob("*.part")) and list(tmp.iterdir()) == []
     assert workers and not any(_alive(w) for w in workers)
+
+
+def test_a_stop_asked_while_the_summary_is_written_ends_the_campaign_after_it(built, tmp_path,
+                                                                           monkeypatch):
+    """Ctrl-C (a real SIGINT) once the runs are over, while summary.json is written: it is
+    written whole (no run was stopped), and the campaign ends as stopped by the signal."""
+    import cosim.runs.campaign as campaign_module
+
+    write = campaign_module.write_summary
+
+    def interrupted_write(*args, **kw):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.1)                                   # delivered before the writing
+        write(*args, **kw)
+
+    monkeypatch.setattr(campaign_module, "write_summary", interrupted_write)
+    out = tmp_path / "out"
+    rows, c = campaign(built, out, scenarios=["abrupt"], duration=0.2)
+    assert c.stopped_by == signal.SIGINT
+    assert [r["status"] for r in rows] == ["complete"]
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["stopped_by"] is None and doc["runs"][0]["status"] == "complete"
 
 
 def _children(pid: int) -> set[int]:

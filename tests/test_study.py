@@ -374,14 +374,16 @@ def test_the_summary_has_quantiles_pairs_and_rank_correlations():
 
 def test_sigterm_stops_a_study_keeping_its_rows_and_leaving_no_runs(built, tmp_path):
     """SIGTERM (as Ctrl-C) while runs are in flight: they stop, their temporary folders go,
-    results.parquet has every run (interrupted ones so marked), the exit status is 130."""
+    results.parquet has every run (interrupted ones so marked), the exit status is 130. (The
+    runs are long, 120 s, so that on a fast machine they are still in flight a second after
+    their first rows.)"""
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     out = tmp_path / "out"
     env = dict(os.environ, TMPDIR=str(tmp))
     proc = subprocess.Popen(
         [sys.executable, "-m", "cosim", "study", "montecarlo", "--ssp", str(built["ssp"]),
-         "--samples", "2", "--controller", "p", "--duration", "20", "--workers", "2",
+         "--samples", "2", "--controller", "p", "--duration", "120", "--workers", "2",
          "--no-progress", "--out", str(out)], env=env, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
@@ -437,3 +439,29 @@ def test_resume_keeps_the_complete_runs_and_runs_only_the_new_samples(study, ser
     # another fixed parameter: nothing can be kept
     other = replace(more, fixed={"ctrl": {"gain_scale": 1.0}})
     assert other.reusable(other.jobs()) == {}
+
+
+def test_a_stop_asked_while_the_results_are_written_ends_the_study_after_them(study, serial,
+                                                                             monkeypatch):
+    """Ctrl-C (a real SIGINT) once the runs are over, while the results are written: the files
+    are written whole, and the study ends as interrupted (before, the KeyboardInterrupt broke
+    off the writing half-way, with a traceback)."""
+    if not (study.out / "results.parquet").exists():      # this test run alone
+        with DaskExecutor(workers=2) as ex:
+            study.run(executor=ex, progress=False)
+    write = Study.write
+
+    def interrupted_write(self, rows, wall):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.1)                                   # delivered before the writing
+        write(self, rows, wall)
+
+    monkeypatch.setattr(Study, "write", interrupted_write)
+    again = replace(study, interrupted=False)
+    rows = again.run(progress=False, resume=True)         # every run kept: only the writing
+    assert again.interrupted and len(rows) == 4
+    assert all(r["status"] == "complete" for r in rows)
+    assert len(read_parquet(study.out / "results.parquet")) == 4
+    doc = json.loads((study.out / "summary.json").read_text())
+    assert doc["resumed_runs"] == 4
+    assert (study.out / "sensitivity.png").stat().st_size > 0

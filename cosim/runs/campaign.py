@@ -20,7 +20,7 @@ from pathlib import Path
 from components.parameters.names import LAW_NAMES, SCENARIO_NAMES
 
 from ..core.results import write_summary
-from .runner import Job, Runner, default_timeout, signal_name
+from .runner import Job, Runner, default_timeout, signal_name, stop_signals_held
 from .simulate import ENGINES
 
 
@@ -187,10 +187,12 @@ class Campaign:
             rows = runner.run(jobs)
         finally:
             bar.close()
-        self.stopped_by = runner.stopped_by
-        merged = merge_summary(previous, rows)
-        write_summary(self.out / "summary.json", list(merged.values()),
-                      {"stopped_by": _signal(self.stopped_by)})
+        # a stop asked once the runs are over ends the campaign after its summary is whole
+        with stop_signals_held() as held:
+            merged = merge_summary(previous, rows)
+            write_summary(self.out / "summary.json", list(merged.values()),
+                          {"stopped_by": _signal(runner.stopped_by)})   # what stopped runs
+        self.stopped_by = runner.stopped_by or held.signum
         by_key = {(r["scenario"], r["controller"], r["engine"]): r for r in rows + self.skipped}
         order = [(s, c, self.engine) for s in SCENARIO_NAMES for c in LAW_NAMES]
         return [by_key[k] for k in order if k in by_key]

@@ -454,6 +454,32 @@ class Runner:
         return row
 
 
+class stop_signals_held:
+    """A ``with`` block that SIGINT and SIGTERM do not interrupt: a signal that arrives inside
+    it is kept in :attr:`signum` (the first one) instead of raising ``KeyboardInterrupt`` or
+    ending the process half-way through writing results; the handlers are restored on the
+    way out. Outside the main thread (where handlers cannot be set) it holds nothing."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict = {}
+
+    def _keep(self, signum, _frame) -> None:
+        if self.signum is None:
+            self.signum = signum
+
+    def __enter__(self) -> stop_signals_held:
+        if _main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._keep)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+
 def _main_thread() -> bool:
     import threading
 

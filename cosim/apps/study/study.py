@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.runs.runner import Job, default_timeout
+from cosim.runs.runner import Job, default_timeout, stop_signals_held
 
 from .plots import plot_study
 from .samples import Sample, StudyError, sample_overrides
@@ -154,10 +154,13 @@ class Study:
         finally:
             bar.close()
         wall = time.perf_counter() - t0
-        fresh = dict(zip(todo, raw, strict=True))
-        rows = [self.kept[i] if i in self.kept else study_row(s, j, fresh[i])
-                for i, (s, j) in enumerate(pairs)]
-        self.write(rows, wall)
+        # a stop asked once the runs are over ends the study after its files are whole
+        with stop_signals_held() as held:
+            fresh = dict(zip(todo, raw, strict=True))
+            rows = [self.kept[i] if i in self.kept else study_row(s, j, fresh[i])
+                    for i, (s, j) in enumerate(pairs)]
+            self.write(rows, wall)
+        self.interrupted = self.interrupted or held.signum is not None
         return rows
 
     def write(self, rows: list[dict], wall: float) -> None:
