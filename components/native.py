@@ -45,7 +45,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from types import ModuleType
 
-from .cache import cache_folder, prune, used
+from .cache import cache_folder, folder_lock, prune, used
 
 HERE = Path(__file__).resolve().parent
 SOURCES = HERE / "kernels"
@@ -249,10 +249,29 @@ def _open_all(folder: Path) -> dict[str, ModuleType]:
     return {name: open_module(name, folder / f"{name}{SUFFIX}") for name in KERNELS}
 
 
+def _complete(folder: Path) -> bool:
+    return all((folder / f"{n}{SUFFIX}").exists() for n in KERNELS)
+
+
+def cached_kernels() -> Path:
+    """The folder of the cache (:func:`cache_dir` / :func:`digest`) that holds every compiled
+    kernel, compiled there first if needed. Processes that start together on a new machine
+    (test or study workers) take turns: the first compiles, the others wait for it and find
+    the modules there. Raises what :func:`compile_kernels` raises, or :class:`OSError`."""
+    folder = cache_dir() / digest()
+    if not _complete(folder):
+        with folder_lock(folder):
+            if not _complete(folder):
+                compile_kernels(folder)
+        prune(cache_dir())
+    used(folder)
+    return folder
+
+
 def _load() -> None:
     global _loaded, _reason, _tried
     _tried = True
-    if all((BUNDLED / f"{n}{SUFFIX}").exists() for n in KERNELS):
+    if _complete(BUNDLED):
         try:
             _loaded = _open_all(BUNDLED)
             _reason = f"compiled kernels from {BUNDLED}"
@@ -264,11 +283,7 @@ def _load() -> None:
         _reason = "Python kernels: neither compiled kernels nor their .pxd files beside the code"
         return
     try:
-        folder = cache_dir() / digest()
-        if not all((folder / f"{n}{SUFFIX}").exists() for n in KERNELS):
-            compile_kernels(folder)
-            prune(cache_dir())
-        used(folder)
+        folder = cached_kernels()
         _loaded = _open_all(folder)
         _reason = f"compiled kernels from {folder}"
     except (ImportError, OSError, RuntimeError) as exc:

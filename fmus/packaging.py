@@ -305,20 +305,18 @@ def compile_kernels(dest: Path) -> tuple[list[Path] | None, str]:
     """The compiled kernels of ``components/kernels`` (Cython, :mod:`components.native`),
     copied into the folder ``dest`` for the bundles.
 
-    They are compiled once per machine into the kernels' cache (the folder of
-    :func:`components.native.cache_dir` named by :func:`components.native.digest`: the same
-    sources, Cython, flags and machine give the same modules) and copied from there, so a
-    build compiles them only when one of those changed. Returns ``(paths, "")``, or
-    ``(None, reason)`` when they cannot be compiled here (no Cython or no Python headers, say):
-    the FMUs then run the same physics in Python, only slower.
+    They are compiled once per machine into the kernels' cache
+    (:func:`components.native.cached_kernels`: the same sources, Cython, flags and machine
+    give the same modules) and copied from there, so a build compiles them only when one of
+    those changed. Returns ``(paths, "")``, or ``(None, reason)`` when they cannot be
+    compiled here (no Cython or no Python headers, say): the FMUs then run the same physics
+    in Python, only slower.
     """
     from components import native
 
     try:
-        cached = native.cache_dir() / native.digest()
+        cached = native.cached_kernels()
         paths = [cached / f"{name}{native.SUFFIX}" for name in native.KERNELS]
-        if not all(p.exists() for p in paths):
-            paths = native.compile_kernels(cached)
         dest = Path(dest)
         dest.mkdir(parents=True, exist_ok=True)
         for p in paths:

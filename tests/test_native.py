@@ -389,11 +389,22 @@ print(json.dumps({"status": native.status(), "native": d.native}))
 """
 
 
-def _status(tmp_path, **env):
+def _status_process(tmp_path, **env) -> subprocess.Popen:
+    """A process that makes a drive and prints the kernels' status, with the kernels' cache in
+    ``tmp_path`` and ``env`` added to its environment."""
     base = {k: v for k, v in os.environ.items() if k not in ("BACKHOE_NATIVE", "CC")}
     base.update(BACKHOE_COSIM_KERNELS=str(tmp_path / "kernels"), **env)
-    return subprocess.run([sys.executable, "-c", _STATUS], env=base, capture_output=True,
-                          text=True, timeout=120, cwd=ROOT)
+    return subprocess.Popen([sys.executable, "-c", _STATUS], env=base, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+def _finished(proc: subprocess.Popen) -> subprocess.CompletedProcess:
+    out, err = proc.communicate(timeout=240)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def _status(tmp_path, **env):
+    return _finished(_status_process(tmp_path, **env))
 
 
 def test_without_a_compiler_the_python_kernels_run(tmp_path):
@@ -447,15 +458,26 @@ def test_native_0_selects_the_python_kernels_and_a_bad_value_is_named(tmp_path):
 
 @needs_kernels
 def test_compiled_on_first_use_into_the_cache_without_warnings(tmp_path):
-    """A process that finds no compiled kernels compiles them into the cache (here with
-    ``-Werror``, so that a warning fails the compile), and uses them."""
-    proc = _status(tmp_path, CC=" ".join([*native.c_compiler(), "-Werror"]))
-    doc = json.loads(proc.stdout)
-    assert doc["native"] is True, doc
+    """Two processes started together that find no compiled kernels: one compiles them into
+    the cache (here with ``-Werror``, so that a warning fails the compile), the other waits
+    for it, and both use them."""
+    log = tmp_path / "compiles.log"
+    cc = tmp_path / "cc-logged"
+    cc.write_text(f'#!/bin/sh\necho "$*" >> {log}\n'
+                  f'exec {" ".join(native.c_compiler())} -Werror "$@"\n')
+    cc.chmod(0o755)
+    procs = [_status_process(tmp_path, CC=str(cc)) for _ in range(2)]
     folder = tmp_path / "kernels" / native.digest()
-    assert str(folder) in doc["status"]
+    for proc in map(_finished, procs):
+        assert proc.returncode == 0, proc.stderr
+        doc = json.loads(proc.stdout)
+        assert doc["native"] is True, doc
+        assert str(folder) in doc["status"]
+    compiles = log.read_text().splitlines()
+    for name in native.KERNELS:     # each kernel once, by one of the two
+        assert sum(f"/kernels/{name}.c " in line for line in compiles) == 1, compiles
     assert sorted(p.name for p in folder.iterdir()) == sorted(
-        f"{k}{native.SUFFIX}" for k in native.KERNELS)
+        [".lock", *(f"{k}{native.SUFFIX}" for k in native.KERNELS)])
     for name in native.KERNELS:
         module = native.open_module(name, folder / f"{name}{native.SUFFIX}")
         assert native.is_compiled(module) and not native.is_compiled(PY[name])
@@ -498,7 +520,7 @@ def test_a_build_without_python_headers_makes_python_fmus_and_rebuilds_them_late
     kernels, why = compile_kernels(tmp_path / "k")      # from the user's cache
     assert kernels, why
     monkeypatch.setenv("BACKHOE_COSIM_KERNELS", str(tmp_path / "kernels"))
-    shutil.copytree(tmp_path / "k", tmp_path / "kernels" / native.digest())
+    shutil.copytree(tmp_path / "k", tmp_path / "kernels" / native.digest(), dirs_exist_ok=True)
     build_all(tmp_path / "b", quiet=True)
     with zipfile.ZipFile(tmp_path / "b" / "DipperDrive.fmu") as z:
         bundled = [n for n in z.namelist() if n.endswith(native.SUFFIX)]
