@@ -84,6 +84,13 @@ def opening(x_v, dead_band):
     return 0.0
 
 
+def _require(record, field, value, cls):
+    """A record's field of the wrong type is an error naming the record, the field and both
+    types (the compiled kernels would only name the expected type)."""
+    if not isinstance(value, cls):
+        raise TypeError(f"{record}: {field} must be {cls.__name__}, got {type(value).__name__}")
+
+
 # ---------------------------------------------------------------------------- the drive
 class DriveConstants:
     """The constants of one valve-cylinder drive (:class:`components.drive.ValveCylinder`).
@@ -98,9 +105,7 @@ class DriveConstants:
         if len(a) != 9 or len(b) != 3:
             raise ValueError(f"DriveConstants: a needs 9 and b 3 values, got {len(a)} and "
                              f"{len(b)}")
-        if not isinstance(fluid, FluidConstants):
-            raise TypeError(f"DriveConstants: fluid must be FluidConstants, got "
-                            f"{type(fluid).__name__}")
+        _require("DriveConstants", "fluid", fluid, FluidConstants)
         self.ka = ka          # side A flow gain (m^3/(s sqrt(Pa) %))
         self.kb = kb          # side B flow gain
         self.ptr = ptr        # transition pressure of the regularised root (Pa)
@@ -492,9 +497,7 @@ class PumpConstants:
     """The constants of the power unit (:class:`components.power_unit.PowerUnit`)."""
 
     def __init__(self, kp, ki, pcmd, cl, g, prel, pmax, qmax, vc, fluid, w, zeta):
-        if not isinstance(fluid, FluidConstants):
-            raise TypeError(f"PumpConstants: fluid must be FluidConstants, got "
-                            f"{type(fluid).__name__}")
+        _require("PumpConstants", "fluid", fluid, FluidConstants)
         self.kp = kp          # compensator gain (1/Pa)
         self.ki = ki          # compensator integral gain (1/(Pa s))
         self.pcmd = pcmd      # pressure command (Pa)
@@ -724,13 +727,9 @@ class RigHydraulics:
         if len(drives) != 4 or len(offsets) != 4:
             raise ValueError(f"RigHydraulics: 4 drives and 4 offsets, got {len(drives)} and "
                              f"{len(offsets)}")
-        if not isinstance(pump, PumpConstants):
-            raise TypeError(f"RigHydraulics: pump must be PumpConstants, got "
-                            f"{type(pump).__name__}")
+        _require("RigHydraulics", "pump", pump, PumpConstants)
         for d in drives:
-            if not isinstance(d, DriveConstants):
-                raise TypeError(f"RigHydraulics: drives must be DriveConstants, got "
-                                f"{type(d).__name__}")
+            _require("RigHydraulics", "drives", d, DriveConstants)
         self.pump = pump
         self.drives = list(drives)
         self.offsets = [int(i) for i in offsets]
