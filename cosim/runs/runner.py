@@ -105,10 +105,11 @@ def signal_name(signum: int) -> str:
 
 
 # ---------------------------------------------------------------------- the worker
-def _worker(job_file: Path, stop: dict | None = None, cache: Path | None = None) -> int:
+def _worker(job_file: Path, stop: stop_signals_held | None = None,
+            cache: Path | None = None) -> int:
     """Run one job (in a worker process); writes ``result.json`` beside ``job_file``.
 
-    ``stop["signal"]`` is checked between steps (set by the signal handlers); ``cache`` is the
+    ``stop.signum`` is checked between steps (set by the signal handlers); ``cache`` is the
     worker's folder for the unpacked system (:func:`cosim.core.engine.prepared_system`).
     """
     import faulthandler
@@ -136,17 +137,17 @@ def _worker(job_file: Path, stop: dict | None = None, cache: Path | None = None)
         if cache is not None:
             options["cache"] = cache
     try:
-        if stop["signal"] is not None:   # asked to stop while starting up
+        if stop.signum is not None:   # asked to stop while starting up
             rec.finish(wall_time=0.0, error=f"{job.engine} {job.scenario}/{job.controller}: "
                                             "interrupted at t = 0 s, before the start")
             row, status = rec.summary(), "interrupted"
         else:
             result = simulate(job.engine, job.scenario, job.controller, job.duration,
-                              recorder=rec, should_stop=lambda: stop["signal"] is not None,
+                              recorder=rec, should_stop=lambda: stop.signum is not None,
                               **options)
             row = result.summary()
             status = ("complete" if result.error is None
-                      else "interrupted" if stop["signal"] is not None else "failed")
+                      else "interrupted" if stop.signum is not None else "failed")
     except Exception as exc:  # a run must report, not die: bad system, bad option
         rec.finish(wall_time=0.0, error=f"{type(exc).__name__}: {exc}")
         row = rec.summary()
@@ -173,14 +174,11 @@ def _worker(job_file: Path, stop: dict | None = None, cache: Path | None = None)
     return 0
 
 
-def _stop_on_signals() -> dict:
-    stop = {"signal": None}
-
-    def ask_to_stop(signum, _frame):
-        stop["signal"] = signum          # checked between steps: never inside an FMU
-
-    signal.signal(signal.SIGINT, ask_to_stop)
-    signal.signal(signal.SIGTERM, ask_to_stop)
+def _stop_on_signals() -> stop_signals_held:
+    """SIGINT and SIGTERM held for the rest of the worker's life: checked between steps, never
+    raised inside an FMU."""
+    stop = stop_signals_held()
+    stop.hold()
     return stop
 
 
@@ -209,7 +207,7 @@ def _serve(cache: Path) -> int:
             os.dup2(saved[0], 1)
             os.dup2(saved[1], 2)
             os.close(log)
-        if stop["signal"] is not None:
+        if stop.signum is not None:
             break
     return 0
 
@@ -281,10 +279,8 @@ class Runner:
             root, pool, self._pool = self._root, self._pool, []
         else:
             root, pool = Path(tempfile.mkdtemp(prefix="backhoe_runs_", dir=self.tmpdir)), []
-        previous = {}
-        if _main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                previous[sig] = signal.signal(sig, self._stop)
+        signals = stop_signals_held(self._stop)   # checked between polls, never raised
+        signals.hold()
         try:
             while pending or any(w.running for w in pool):
                 while pending and self.stopped_by is None:
@@ -328,8 +324,7 @@ class Runner:
             for w in pool:
                 if w not in keep:
                     self._retire(w)
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
+            signals.release()
             if self.persistent:
                 # a stop ends the run it was asked during (or, asked before it started, this
                 # one); the next run starts afresh
@@ -455,29 +450,40 @@ class Runner:
 
 
 class stop_signals_held:
-    """A ``with`` block that SIGINT and SIGTERM do not interrupt: a signal that arrives inside
-    it is kept in :attr:`signum` (the first one) instead of raising ``KeyboardInterrupt`` or
-    ending the process half-way through writing results; the handlers are restored on the
-    way out. Outside the main thread (where handlers cannot be set) it holds nothing."""
+    """SIGINT and SIGTERM held from :meth:`hold` to :meth:`release` (or over a ``with``
+    block): a signal that arrives then is kept in :attr:`signum` (the first one) and passed to
+    ``on_signal(signum, frame)`` if given, instead of raising ``KeyboardInterrupt`` or ending
+    the process half-way through a run or the writing of results; the handlers before are
+    restored on release. Outside the main thread (where handlers cannot be set) it holds
+    nothing."""
 
-    def __init__(self) -> None:
+    def __init__(self, on_signal=None) -> None:
         self.signum: int | None = None
+        self._on_signal = on_signal
         self._previous: dict = {}
 
-    def _keep(self, signum, _frame) -> None:
+    def _keep(self, signum, frame) -> None:
         if self.signum is None:
             self.signum = signum
+        if self._on_signal is not None:
+            self._on_signal(signum, frame)
 
-    def __enter__(self) -> stop_signals_held:
+    def hold(self) -> None:
         if _main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._previous[sig] = signal.signal(sig, self._keep)
-        return self
 
-    def __exit__(self, *exc) -> None:
+    def release(self) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous.clear()
+
+    def __enter__(self) -> stop_signals_held:
+        self.hold()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
 
 
 def _main_thread() -> bool:
