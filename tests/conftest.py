@@ -56,11 +56,16 @@ def private_temporary_folder(tmp_path_factory):
     workers and subprocesses its tests start inherit through TMPDIR, so that what a test
     leaves there is seen by that test alone: an FMU unpacked and never removed is 3 MB, and a
     study of thousands of runs, or this suite run a few hundred times, fills a disk with
-    them. pytest's own folders (``tmp_path``) stay where pytest keeps them, for three runs."""
+    them. pytest's own folders (``tmp_path``) stay where pytest keeps them, for three runs.
+    The process's folder of prepared systems (:func:`cosim.core.engine.process_cache`), which
+    lives as long as the process, is made here, before any test looks."""
+    from cosim.core.engine import process_cache
+
     tmp_path_factory.getbasetemp()      # made now, in the system's temporary folder
     previous = os.environ.get("TMPDIR")
     tmp = Path(tempfile.mkdtemp(prefix="backhoe-tests-"))
     os.environ["TMPDIR"] = tempfile.tempdir = str(tmp)
+    process_cache()
     yield tmp
     tempfile.tempdir = None
     if previous is None:

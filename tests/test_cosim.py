@@ -138,6 +138,165 @@ def test_swap_payload_for_a_c_fmu(built, c_fmu):
     assert np.max(np.abs(swapped.x_dipper - ours.x_dipper)) < 1e-12
 
 
+# ---------------------------------------------------------------- prepared once per process
+def _count_unpacking(monkeypatch) -> list:
+    """Every archive unpacked from now on: ``(what, archive)``."""
+    from cosim.core import master, ssp
+
+    seen, unpack = [], ssp.safe_extract
+
+    def counting(archive, dest, what="archive", *args, **kwargs):
+        seen.append((what, Path(archive).name))
+        return unpack(archive, dest, what, *args, **kwargs)
+
+    monkeypatch.setattr(master, "safe_extract", counting)
+    monkeypatch.setattr(ssp, "safe_extract", counting)
+    return seen
+
+
+def _stored_ssd_copy(src: Path, dst: Path, old: str, new: str) -> Path:
+    """A copy of an SSP whose SystemStructure.ssd is stored (not deflated) with one
+    substitution: a substitution of the same length gives a file of the same size."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "SystemStructure.ssd":
+                text = data.decode()
+                assert old in text, old
+                data = text.replace(old, new, 1).encode()
+                item.compress_type = zipfile.ZIP_STORED
+            zout.writestr(item, data)
+    return dst
+
+
+def test_the_runs_of_one_process_unpack_the_system_once(built, tmp_path, monkeypatch):
+    """The second run of a system file reads, checks and unpacks nothing again and gives the
+    same numbers to the last bit as a run that unpacks everything for itself."""
+    ssp = tmp_path / "system.ssp"
+    ssp.write_bytes(Path(built["ssp"]).read_bytes())
+    seen = _count_unpacking(monkeypatch)
+    first = run_cosim("progressive", "3smc", duration=0.3, ssp=ssp)
+    assert len(seen) == 10 and seen[0] == ("system file", "system.ssp")   # and its nine FMUs
+    again = run_cosim("progressive", "3smc", duration=0.3, ssp=ssp)
+    assert len(seen) == 10
+    alone = run_cosim("progressive", "3smc", duration=0.3, ssp=ssp, cache=False)
+    assert len(seen) == 20
+    assert first.error is None and again.error is None and alone.error is None
+    for other in (again, alone):
+        assert all(np.array_equal(first.data[k], other.data[k]) for k in first.data)
+    assert 0 < again.info["start_time_s"] < again.wall_time
+
+
+def test_a_system_file_rewritten_in_place_is_prepared_anew(built, tmp_path):
+    """Same path, same size, same modification time, other bytes: a new preparation with the
+    new values, never the old system."""
+    from cosim.core.engine import prepared_system
+
+    line = '<ssv:Parameter name="x0_dipper">\n                    <ssv:Real value="0.5" />'
+    a = _stored_ssd_copy(built["ssp"], tmp_path / "a.ssp", line, line)
+    b = _stored_ssd_copy(built["ssp"], tmp_path / "b.ssp", line, line.replace("0.5", "0.4"))
+    assert a.stat().st_size == b.stat().st_size and a.read_bytes() != b.read_bytes()
+    path, cache = tmp_path / "system.ssp", tmp_path / "cache"
+    path.write_bytes(a.read_bytes())
+    stamp = path.stat()
+    system, _, _, fmu_dir = prepared_system(path, None, cache)
+    name = next(n for n, c in system.components.items() if "x0_dipper" in c.parameters)
+    assert system.components[name].parameters["x0_dipper"] == 0.5
+    assert prepared_system(path, None, cache)[0] is system             # reused as it is
+    path.write_bytes(b.read_bytes())
+    os.utime(path, ns=(stamp.st_atime_ns, stamp.st_mtime_ns))
+    assert (path.stat().st_size, path.stat().st_mtime_ns) == (stamp.st_size, stamp.st_mtime_ns)
+    again, _, _, again_dir = prepared_system(path, None, cache)
+    assert again.components[name].parameters["x0_dipper"] == 0.4
+    assert again_dir != fmu_dir and not fmu_dir.parent.exists()      # the old one is removed
+
+
+def test_a_replacement_fmu_rewritten_in_place_is_read_again(built, tmp_path):
+    """An FMU the system takes from outside its archive, changed in one byte of a member with
+    its size and time kept: prepared anew, and the run names the broken FMU instead of
+    running the copy unpacked before."""
+    load = tmp_path / "load.fmu"
+    load.write_bytes(Path(built["Payload"]).read_bytes())
+    ok = run_cosim("progressive", "p", duration=0.05, ssp=built["ssp"], replace={"load": load})
+    assert ok.error is None
+    with zipfile.ZipFile(load) as z:
+        info = z.getinfo("documentation/index.html")
+    stamp = load.stat()
+    data = bytearray(load.read_bytes())
+    name_len, extra_len = int.from_bytes(data[info.header_offset + 26:info.header_offset + 28],
+                                         "little"), \
+        int.from_bytes(data[info.header_offset + 28:info.header_offset + 30], "little")
+    data[info.header_offset + 30 + name_len + extra_len + 10] ^= 0xFF
+    load.write_bytes(bytes(data))
+    os.utime(load, ns=(stamp.st_atime_ns, stamp.st_mtime_ns))
+    bad = run_cosim("progressive", "p", duration=0.05, ssp=built["ssp"], replace={"load": load})
+    assert bad.error is not None and "FMU of load" in bad.error and "load.fmu" in bad.error
+
+
+def test_a_missing_file_of_a_run_is_named(built, tmp_path):
+    with pytest.raises(SystemDescriptionError, match="system file .*nope.ssp does not exist"):
+        run_cosim("abrupt", "p", duration=0.01, ssp=tmp_path / "nope.ssp")
+    with pytest.raises(SystemDescriptionError, match="--replace load: FMU .*nope.fmu not found"):
+        run_cosim("abrupt", "p", duration=0.01, ssp=built["ssp"],
+                  replace={"load": tmp_path / "nope.fmu"})
+
+
+def test_the_oldest_prepared_system_makes_room(built, tmp_path, monkeypatch):
+    from cosim.core import engine
+
+    monkeypatch.setattr(engine, "PREPARED_SYSTEMS", 1)
+    a, b = tmp_path / "a.ssp", tmp_path / "b.ssp"
+    a.write_bytes(Path(built["ssp"]).read_bytes())
+    b.write_bytes(a.read_bytes())
+    first = engine.prepared_system(a, None, tmp_path / "cache")[3].parent
+    assert first.is_dir()
+    engine.prepared_system(b, None, tmp_path / "cache")
+    assert not first.exists() and len(engine._PREPARED) == 1
+    assert engine.prepared_system(a, None, tmp_path / "cache")[0].components
+
+
+def test_runs_in_threads_share_the_prepared_system(built, tmp_path, monkeypatch):
+    """Two runs started together in two threads: one unpacking, the same numbers."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    ssp = tmp_path / "system.ssp"
+    ssp.write_bytes(Path(built["ssp"]).read_bytes())
+    seen = _count_unpacking(monkeypatch)
+    with ThreadPoolExecutor(2) as pool:
+        runs = list(pool.map(lambda _: run_cosim("abrupt", "p", duration=0.5, ssp=ssp), range(2)))
+    assert len(seen) == 10 and all(r.error is None for r in runs)
+    assert all(np.array_equal(runs[0].data[k], runs[1].data[k]) for k in runs[0].data)
+
+
+def _run_in_child(ssp, queue):
+    r = run_cosim("abrupt", "p", duration=0.1, ssp=ssp)
+    from cosim.core.engine import process_cache
+
+    queue.put((r.error, float(r.x_dipper[-1]), str(process_cache())))
+
+
+def test_a_forked_child_prepares_its_own_and_removes_it(built, tmp_path, monkeypatch):
+    """A child forked after the parent prepared a system makes its own folder, removes it
+    when it ends (multiprocessing runs no atexit), and leaves the parent's alone."""
+    import multiprocessing
+
+    from cosim.core.engine import process_cache
+
+    ssp = tmp_path / "system.ssp"
+    ssp.write_bytes(Path(built["ssp"]).read_bytes())
+    mine = run_cosim("abrupt", "p", duration=0.1, ssp=ssp)
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_run_in_child, args=(ssp, queue))
+    child.start()
+    error, last, folder = queue.get(timeout=120)
+    child.join(60)
+    assert child.exitcode == 0 and error is None and last == float(mine.x_dipper[-1])
+    assert folder != str(process_cache()) and not Path(folder).exists()
+    seen = _count_unpacking(monkeypatch)
+    assert run_cosim("abrupt", "p", duration=0.1, ssp=ssp).error is None and seen == []
+
+
 # ---------------------------------------------------------------- failures
 def test_fmu_failure_mid_run_is_named_and_keeps_the_results(built):
     def bad_set_point(ex, t):  # a scenario event with an invalid value

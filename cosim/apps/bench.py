@@ -13,6 +13,10 @@ alternating, ``repeats`` times each:
 - **stock**: nine FMUs built by pythonfmu's own builder and binary with the model's variables
   and an empty ``do_step`` (:func:`cosim.core.build.build_stock_floor`): the floor of the same
   system on pythonfmu's FMI layer (``stock_floor_rtf``);
+- **cosim_unpacking** and **stock_unpacking**: the co-simulation and the stock floor with
+  ``cache=False``, unpacking the system and its FMUs again for every run (the others unpack
+  them once per process, :func:`cosim.core.engine.prepared_system`, as every run of a study
+  worker does);
 - **loop** and **stock_loop**: the co-simulation and the stock floor through the master's
   Python loop (``BACKHOE_NATIVE_MASTER=0``: one ctypes call per FMI function, as before the
   compiled loop of :mod:`cosim.core.native_loop`);
@@ -30,8 +34,9 @@ and once each, when available:
 Reports the best real-time factor (wall time / simulated time) of each, ``cosim_rtf /
 floor_rtf``, ``cosim_rtf / stock_floor_rtf`` and the same ratio run by run (the co-simulation
 and the stock floor run back to back in each repeat: on a shared machine whose speed drifts,
-the best of each can come from different minutes), the microseconds per 1 ms step spent in
-each instance by each system, whether the compiled and the Python kernels gave identical
+the best of each can come from different minutes), the same ratio unpacking every run, the
+start of each system's best run (before its first step), the microseconds per 1 ms step spent
+in each instance by each system, whether the compiled and the Python kernels gave identical
 results, and the agreement of the co-simulation with the reference. Writes ``DIR/bench.json``.
 """
 
@@ -95,16 +100,21 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
     python_kernels, python_loop = {"BACKHOE_NATIVE": "0"}, {"BACKHOE_NATIVE_MASTER": "0"}
     # the co-simulation and the stock floor back to back in every repeat, so that their ratio
     # is also taken run by run, over the same few seconds of a shared machine
-    systems = {"cosim": (model.ssp, {}), "stock": (stock.ssp, {}),
-               "python": (model.ssp, python_kernels), "loop": (model.ssp, python_loop),
-               "floor": (floor.ssp, {}), "stock_loop": (stock.ssp, python_loop)}
+    # (system file, environment, cache): None is the process's cache of prepared systems,
+    # False unpacks the system and its FMUs again for every run
+    systems = {"cosim": (model.ssp, {}, None), "stock": (stock.ssp, {}, None),
+               "cosim_unpacking": (model.ssp, {}, False),
+               "stock_unpacking": (stock.ssp, {}, False),
+               "python": (model.ssp, python_kernels, None),
+               "loop": (model.ssp, python_loop, None),
+               "floor": (floor.ssp, {}, None), "stock_loop": (stock.ssp, python_loop, None)}
     if baseline is not None:
-        systems["baseline"] = (_resolve_ssp(baseline), {})
+        systems["baseline"] = (_resolve_ssp(baseline), {}, None)
     runs: dict[str, list] = {k: [] for k in systems}
     for _ in range(repeats):
-        for name, (ssp, env) in systems.items():
+        for name, (ssp, env, cache) in systems.items():
             with _environment(env):
-                r = run_cosim(scenario, controller, duration=duration, ssp=ssp)
+                r = run_cosim(scenario, controller, duration=duration, ssp=ssp, cache=cache)
             if r.error:
                 raise RuntimeError(f"bench {name} run failed: {r.error}")
             runs[name].append(r)
@@ -137,6 +147,10 @@ def run_bench(out: Path, scenario: str = "progressive", controller: str = "vff-p
         c.wall_time / s.wall_time for c, s in zip(runs["cosim"], runs["stock"], strict=True)]
     doc["ratio_to_stock_floor_median"] = statistics.median(doc["ratio_to_stock_floor_by_repeat"])
     doc["python_ratio_to_floor"] = doc["python_rtf"] / doc["floor_rtf"]
+    doc["start_s"] = {k: best[k].info["start_time_s"] for k in systems}
+    doc["unpacking_rtf"] = {k: rtf[f"{k}_unpacking"] for k in ("cosim", "stock")}
+    doc["ratio_to_stock_floor_unpacking"] = (doc["unpacking_rtf"]["cosim"]
+                                             / doc["unpacking_rtf"]["stock"])
     if libcosim:
         doc["libcosim_rtf"] = _libcosim_rtf(model.folder, variant_name(scenario, controller),
                                             duration)
@@ -202,6 +216,14 @@ def format_bench(doc: dict) -> str:
         f"cosim / stock floor             {doc['ratio_to_stock_floor']:.2f}  (run by run, back "
         f"to back: {' '.join(f'{r:.2f}' for r in doc['ratio_to_stock_floor_by_repeat'])}; "
         f"median {doc['ratio_to_stock_floor_median']:.2f})",
+        f"start of a run                  {doc['start_s']['cosim'] * 1e3:.0f} ms, stock floor "
+        f"{doc['start_s']['stock'] * 1e3:.0f} ms (read, checked and unpacked once per process; "
+        f"then instantiated and initialised)",
+        f"unpacking every run             cosim {doc['unpacking_rtf']['cosim']:.3f}, stock floor "
+        f"{doc['unpacking_rtf']['stock']:.3f}: ratio "
+        f"{doc['ratio_to_stock_floor_unpacking']:.2f}, start "
+        f"{doc['start_s']['cosim_unpacking'] * 1e3:.0f} and "
+        f"{doc['start_s']['stock_unpacking'] * 1e3:.0f} ms (cache=False)",
         f"the master's Python loop        {doc['python_loop_rtf']:.3f}  (the co-simulation; "
         f"results {'identical' if doc['loops_equal'] else 'DIFFERENT'}), stock floor "
         f"{doc['stock_floor_python_loop_rtf']:.3f}; {doc['master_loop']}",

@@ -9,11 +9,17 @@ controller computed from it.
 
 from __future__ import annotations
 
+import atexit
+import hashlib
 import json
 import math
+import os
 import shutil
 import tempfile
+import threading
 import time
+from collections import OrderedDict
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -181,7 +187,7 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
               coupling: str = "gauss-seidel", step_size: float = 1e-3,
               events=(), order=None, recorder=None, should_stop=None, probe=None,
               workdir: str | Path | None = None, parameters: dict | None = None,
-              cache: str | Path | None = None, steps: dict[str, float] | None = None
+              cache: str | Path | bool | None = None, steps: dict[str, float] | None = None
               ) -> RunResult:
     """Run one scenario x controller through the FMUs.
 
@@ -194,13 +200,15 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
     in-memory :class:`RunResult`; a :class:`~cosim.core.results.StreamingResult` writes them to
     disk as they come); ``should_stop()`` is asked before every step (an interrupt ends the run
     there, ``result.error`` says so); ``probe`` (:class:`~cosim.core.results.Probe`) is kept current
-    with the instance being called. The system and the FMUs are unpacked into ``workdir``
-    (default: a temporary folder, removed at the end). ``parameters`` (``{instance or group:
-    {name: value}}``, :mod:`cosim.core.parameters`) change the FMUs' parameters over the run's;
-    they are checked before the run (:func:`cosim.core.system.check_overrides`, and against the
-    FMUs' declared types and ranges). With ``cache`` (a folder that outlives the run), the
-    system and its FMUs are unpacked there once per process and reused by the next runs of
-    the same system file (:func:`prepared_system`). ``steps`` (``{instance: step}``, whole
+    with the instance being called; ``workdir`` (default: a temporary folder, removed at the
+    end) receives the coupling order the probe's index refers to. ``parameters``
+    (``{instance or group: {name: value}}``, :mod:`cosim.core.parameters`) change the FMUs'
+    parameters over the run's; they are checked before the run
+    (:func:`cosim.core.system.check_overrides`, and against the FMUs' declared types and
+    ranges). The system is read and checked and its FMUs are unpacked once per process and
+    system, in ``cache`` (default: :func:`process_cache`), and reused by the next runs of the
+    same bytes (:func:`prepared_system`); with ``cache=False`` they are unpacked into
+    ``workdir`` for this run alone. ``steps`` (``{instance: step}``, whole
     fractions of ``step_size``) make the run multi-rate (:class:`cosim.core.master.Execution`). The
     energy each power bond's coupling creates is in ``result.info["coupling_energy_error_j"]``
     (:class:`CouplingEnergy`).
@@ -214,8 +222,9 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
         workdir = tmp = Path(tempfile.mkdtemp(prefix="backhoe_run_"))
     try:
         ssp_path = ensure_built(Path(ssp) if ssp else None)
-        if cache is not None:
-            system, fmus, unpacked, fmu_dir = prepared_system(ssp_path, replace, cache)
+        if cache is not False:
+            system, fmus, unpacked, fmu_dir = prepared_system(
+                ssp_path, replace, process_cache() if cache in (None, True) else cache)
         else:
             system = read_system(ssp_path, Path(workdir) / "system")
             for inst, path in (replace or {}).items():
@@ -241,6 +250,7 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
         ex.add_sampler(rec.sampler)
         ex.manipulators.extend(events)
         error = None
+        started = None
         try:
             if should_stop is not None and should_stop():
                 raise _Stopped
@@ -248,6 +258,7 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
             if should_stop is not None and should_stop():
                 raise _Stopped
             ex.initialize()
+            started = time.perf_counter()
             energy.attach(ex)
             done = 0
             while done < n:
@@ -265,6 +276,7 @@ def run_cosim(scenario: str, controller: str, duration: float | None = None,
         finally:
             ex.terminate()
         result.info.update(coupling=coupling, fmu_call_time_s=ex.fmu_call_time(),
+                           start_time_s=None if started is None else started - wall0,
                            fmu_call_time_by_instance_s={n: s.call_time
                                                         for n, s in ex.slaves.items()},
                            init_passes=ex.init_passes,
@@ -281,30 +293,115 @@ class _Stopped(Exception):
     """Asked to stop before the first step."""
 
 
-_PREPARED: dict[tuple, tuple] = {}
+#: systems kept prepared by one process; preparing one more removes the oldest's folder
+PREPARED_SYSTEMS = 8
+
+
+@dataclass
+class _Prepared:
+    system: object
+    fmus: dict
+    unpacked: dict          # FMU file -> folder, filled by the executions that use it
+    folder: Path            # everything of this entry is in here
+    files: dict             # the files it was read from -> their SHA-256 when prepared
+
+    def still_valid(self) -> bool:
+        """Nothing of the entry was removed and the files it was read from still have the
+        bytes they had."""
+        return (all(Path(d).is_dir() for d in self.unpacked.values())
+                and all(Path(f).is_file() and _sha256(f) == h for f, h in self.files.items()))
+
+
+_PREPARED: OrderedDict[tuple, _Prepared] = OrderedDict()
+_PREPARED_LOCK = threading.Lock()
+_PROCESS_CACHE: tuple[int, Path] | None = None
+
+
+def _forget_after_fork() -> None:
+    """A forked child starts with no prepared systems (its parent's stay the parent's: the
+    child never removes them) and a lock no thread holds."""
+    global _PREPARED_LOCK
+    _PREPARED.clear()
+    _PREPARED_LOCK = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_after_fork)
+
+
+def _sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def process_cache() -> Path:
+    """This process's folder for prepared systems: made on first use (in the temporary
+    folder), removed when the interpreter exits - also a :mod:`multiprocessing` child, which
+    ends without running :mod:`atexit` - and a forked child makes its own."""
+    global _PROCESS_CACHE
+    with _PREPARED_LOCK:
+        if _PROCESS_CACHE is None or _PROCESS_CACHE[0] != os.getpid():
+            from multiprocessing import util
+
+            folder = Path(tempfile.mkdtemp(prefix="backhoe_cosim_"))
+            atexit.register(shutil.rmtree, folder, True)
+            util.Finalize(None, shutil.rmtree, (folder, True), exitpriority=0)
+            _PROCESS_CACHE = (os.getpid(), folder)
+        return _PROCESS_CACHE[1]
 
 
 def prepared_system(ssp: Path, replace: dict | None, cache: str | Path):
     """The system of ``ssp`` (with ``replace``), checked, and its FMUs unpacked under
-    ``cache``: done once per process and system file (same path, size and modification time,
-    same replacements), then reused. Returns ``(system, fmus, unpacked, fmu_dir)``."""
-    def stamp(p) -> tuple:
-        st = Path(p).stat()
-        return (str(Path(p).resolve()), st.st_size, st.st_mtime_ns)
+    ``cache``: done once per process and system, then reused. Returns ``(system, fmus,
+    unpacked, fmu_dir)``.
 
-    key = (stamp(ssp), tuple(sorted((i, stamp(p)) for i, p in (replace or {}).items())),
+    It is reused while the files it was read from have the same bytes, checked by their
+    SHA-256 at every reuse: the system file (the ``.ssd`` files of a system folder) and every
+    FMU file it takes from outside the unpacked archive (a folder's FMUs, the ``replace``
+    ones). A file rewritten in place, even at the same size and modification time, makes a new
+    preparation, which replaces the old one. The :data:`PREPARED_SYSTEMS` used last are kept;
+    preparing another removes the oldest's folder.
+    """
+    ssp = Path(ssp)
+    key = (str(ssp.resolve()),
+           tuple(sorted((i, str(Path(p).resolve())) for i, p in (replace or {}).items())),
            str(Path(cache).resolve()))
-    hit = _PREPARED.get(key)
-    if hit is not None and all(Path(d).is_dir() for d in hit[2].values()):
-        return hit
-    folder = Path(cache) / f"system-{len(_PREPARED)}"
-    system = read_system(ssp, folder / "ssp")
-    for inst, path in (replace or {}).items():
-        system = replace_fmu(system, inst, path)
-    fmus = check_system(system)
-    entry = (system, fmus, {}, folder / "fmus")
-    _PREPARED[key] = entry
-    return entry
+    with _PREPARED_LOCK:
+        hit = _PREPARED.get(key)
+        if hit is not None and hit.still_valid():
+            _PREPARED.move_to_end(key)
+            return hit.system, hit.fmus, hit.unpacked, hit.folder / "fmus"
+        if hit is not None:
+            _drop(key)
+        own = sorted(ssp.glob("*.ssd")) if ssp.is_dir() else [ssp]
+        files = {str(f): _sha256(f) for f in [*own, *(replace or {}).values()]
+                 if Path(f).is_file()}     # one missing fails the reading, with its name
+        Path(cache).mkdir(parents=True, exist_ok=True)
+        folder = Path(tempfile.mkdtemp(prefix="system-", dir=cache))
+        try:
+            system = read_system(ssp, folder / "ssp")
+            for inst, path in (replace or {}).items():
+                system = replace_fmu(system, inst, path)
+            fmus = check_system(system)
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
+        inside = folder.resolve()
+        used = [c.fmu_path for c in system.components.values()
+                if not Path(c.fmu_path).resolve().is_relative_to(inside)]
+        files.update((str(f), _sha256(f)) for f in used)
+        _PREPARED[key] = entry = _Prepared(system, fmus, {}, folder, files)
+        while len(_PREPARED) > PREPARED_SYSTEMS:
+            _drop(next(iter(_PREPARED)))
+        return entry.system, entry.fmus, entry.unpacked, folder / "fmus"
+
+
+def _drop(key) -> None:
+    """Forget a prepared system and remove its folder."""
+    shutil.rmtree(_PREPARED.pop(key).folder, ignore_errors=True)
 
 
 def check_duration(duration, step_size: float = 1e-3) -> float:

@@ -57,8 +57,10 @@ the rows of the steps completed before it are delivered to the samplers first.
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import tempfile
+import threading
 import time as _time
 from collections.abc import Callable, Sequence
 from ctypes import addressof, byref, c_double
@@ -71,6 +73,18 @@ from . import native_loop
 from .fmu_adapter import FmuCallError, FmuInstance, Transfer
 from .results import PROBE_FIELDS
 from .ssp import FmuSpec, SystemDescriptionError, SystemSpec, check_value, safe_extract
+
+#: held while an execution unpacks an FMU into its table of unpacked files
+_UNPACKING = threading.Lock()
+
+
+def _unlock_after_fork() -> None:
+    global _UNPACKING
+    _UNPACKING = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_unlock_after_fork)
 
 
 class CosimError(RuntimeError):
@@ -256,13 +270,14 @@ class Execution:
         for index, name in enumerate(self.order):
             spec = self.fmus[name]
             key = str(spec.path)
-            if key not in self.unpacked:
-                dest = root / f"{len(self.unpacked)}_{spec.path.stem}"
-                try:
-                    self.unpacked[key] = safe_extract(spec.path, dest, f"FMU of {name}",
-                                                      unpacked=shared)
-                except (SystemDescriptionError, OSError) as exc:
-                    raise CosimError(f"{name}: {exc}", name, self.time) from None
+            with _UNPACKING:         # executions in threads may share one ``unpacked`` table
+                if key not in self.unpacked:
+                    dest = root / f"{len(self.unpacked)}_{spec.path.stem}"
+                    try:
+                        self.unpacked[key] = safe_extract(spec.path, dest, f"FMU of {name}",
+                                                          unpacked=shared)
+                    except (SystemDescriptionError, OSError) as exc:
+                        raise CosimError(f"{name}: {exc}", name, self.time) from None
             try:
                 fmu = FmuInstance(str(self.unpacked[key]), spec.model_identifier, spec.guid,
                                   name)

@@ -133,9 +133,9 @@ def _worker(job_file: Path, stop: stop_signals_held | None = None,
     rec = StreamingResult(part, job.scenario, job.controller, job.engine, n_rows, probe)
     options = dict(job.options)
     if job.engine == "cosim":
-        options.update(probe=probe, workdir=run_dir / "work")
-        if cache is not None:
-            options["cache"] = cache
+        # a one-job worker unpacks into the run's folder, which the runner removes
+        options.update(probe=probe, workdir=run_dir / "work",
+                       cache=cache if cache is not None else False)
     try:
         if stop.signum is not None:   # asked to stop while starting up
             rec.finish(wall_time=0.0, error=f"{job.engine} {job.scenario}/{job.controller}: "
