@@ -233,6 +233,22 @@ def test_a_replacement_fmu_rewritten_in_place_is_read_again(built, tmp_path):
     assert bad.error is not None and "FMU of load" in bad.error and "load.fmu" in bad.error
 
 
+def test_a_prepared_system_partly_removed_is_prepared_again(built, tmp_path, monkeypatch):
+    """The files of an unpacked FMU removed, its folders left (as a cleaner of old temporary
+    files does): the next run prepares the system again instead of failing on them."""
+    from cosim.core.engine import prepared_system, process_cache
+
+    ssp = tmp_path / "system.ssp"
+    ssp.write_bytes(Path(built["ssp"]).read_bytes())
+    assert run_cosim("abrupt", "p", duration=0.05, ssp=ssp).error is None
+    unpacked = prepared_system(ssp, None, process_cache())[2]
+    for f in Path(unpacked[next(iter(unpacked))]).rglob("*"):
+        if f.is_file():
+            f.unlink()
+    seen = _count_unpacking(monkeypatch)
+    assert run_cosim("abrupt", "p", duration=0.05, ssp=ssp).error is None and len(seen) == 10
+
+
 def test_a_missing_file_of_a_run_is_named(built, tmp_path):
     with pytest.raises(SystemDescriptionError, match="system file .*nope.ssp does not exist"):
         run_cosim("abrupt", "p", duration=0.01, ssp=tmp_path / "nope.ssp")

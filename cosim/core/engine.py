@@ -306,9 +306,11 @@ class _Prepared:
     files: dict             # the files it was read from -> their SHA-256 when prepared
 
     def still_valid(self) -> bool:
-        """Nothing of the entry was removed and the files it was read from still have the
-        bytes they had."""
-        return (all(Path(d).is_dir() for d in self.unpacked.values())
+        """Nothing of the entry was removed (a cleaner of old temporary files may have) and
+        the files it was read from still have the bytes they had."""
+        return (self.folder.is_dir()
+                and all((Path(d) / "modelDescription.xml").is_file()
+                        for d in self.unpacked.values())
                 and all(Path(f).is_file() and _sha256(f) == h for f, h in self.files.items()))
 
 
