@@ -29,7 +29,7 @@ from components.parameters.names import CYLINDERS
 
 from .master import CosimError, Execution, Sampler
 from .results import RunResult
-from .ssp import SystemDescriptionError, check_system, read_system, replace_fmu
+from .ssp import FmuSpec, SystemDescriptionError, SystemSpec, check_system, read_system, replace_fmu
 from .system import RECORDED, check_overrides, run_parameters
 
 
@@ -299,8 +299,8 @@ PREPARED_SYSTEMS = 8
 
 @dataclass
 class _Prepared:
-    system: object
-    fmus: dict
+    system: SystemSpec
+    fmus: dict[str, FmuSpec]
     unpacked: dict          # FMU file -> folder, filled by the executions that use it
     folder: Path            # everything of this entry is in here
     files: dict             # the files it was read from -> their SHA-256 when prepared
