@@ -299,6 +299,25 @@ def test_a_persistent_runner_keeps_its_worker_and_replaces_it_after_a_crash(buil
     assert worker.poll() is not None and runner._pool == []
 
 
+@pytest.mark.parametrize("method", ["fork", "spawn"])
+def test_a_process_pool_that_runs_study_tasks_leaves_no_folders(built, tmp_path, method):
+    """run_job in the workers of a plain process pool (as the study bench's pools do): their
+    runners and what they unpacked are removed when the pool ends, although a pool's worker
+    ends without running atexit (the check of every test that nothing is left in the
+    temporary folder, tests/conftest.py, fails the test otherwise)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from cosim.apps.study.tasks import run_job
+    from cosim.runs.runner import Job
+
+    job = Job("cosim", "abrupt", "p", str(tmp_path), 0.1, {"ssp": str(built["ssp"])}, 60.0,
+              plot=False)
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context(method)) as pool:
+        rows = list(pool.map(run_job, [job, replace(job, tag="again")]))
+    assert [r["status"] for r in rows] == ["complete", "complete"]
+
+
 def test_a_task_that_kills_its_dask_worker_is_not_retried(study, tmp_path):
     """Beyond the isolation: even a task that takes its Dask worker down is run once."""
     marks = tmp_path / "attempts"

@@ -9,7 +9,6 @@ controller computed from it.
 
 from __future__ import annotations
 
-import atexit
 import hashlib
 import json
 import math
@@ -27,6 +26,7 @@ import numpy as np
 from components.experiments import get_scenario
 from components.parameters.names import CYLINDERS
 
+from .cleanup import at_exit
 from .master import CosimError, Execution, Sampler
 from .results import RunResult
 from .ssp import FmuSpec, SystemDescriptionError, SystemSpec, check_system, read_system, replace_fmu
@@ -346,11 +346,8 @@ def process_cache() -> Path:
     global _PROCESS_CACHE
     with _PREPARED_LOCK:
         if _PROCESS_CACHE is None or _PROCESS_CACHE[0] != os.getpid():
-            from multiprocessing import util
-
             folder = Path(tempfile.mkdtemp(prefix="backhoe_cosim_"))
-            atexit.register(shutil.rmtree, folder, True)
-            util.Finalize(None, shutil.rmtree, (folder, True), exitpriority=0)
+            at_exit(shutil.rmtree, folder, True)
             _PROCESS_CACHE = (os.getpid(), folder)
         return _PROCESS_CACHE[1]
 

@@ -27,7 +27,6 @@ Annotations this project writes and reads (other tools ignore them):
 
 from __future__ import annotations
 
-import atexit
 import hashlib
 import math
 import os
@@ -39,6 +38,8 @@ import zlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path, PurePosixPath
 from xml.etree.ElementTree import Element, SubElement, indent, register_namespace, tostring
+
+from .cleanup import at_exit
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -419,7 +420,7 @@ def read_system(path: str | Path, workdir: str | Path | None = None,
                 shutil.rmtree(root, ignore_errors=True)
             raise
         if own:
-            atexit.register(shutil.rmtree, root, True)
+            at_exit(shutil.rmtree, root, True)
         return system
     return _read_root(path, root, ssd_name, parameter_set)
 

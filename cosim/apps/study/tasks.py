@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import atexit
 import math
 import os
 import shutil
@@ -14,6 +13,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from cosim.core.cleanup import at_exit
 from cosim.runs.runner import Job, Runner
 
 METRICS = ("rms_error_m", "peak_error_m", "final_error_m", "max_pressure_pa",
@@ -66,14 +66,15 @@ _RUNNERS = threading.local()
 
 def _runner() -> Runner:
     """This thread's persistent runner of one worker (a Dask worker runs one task per thread
-    at a time), closed at the end of the process. In a Dask worker its folder is in the
+    at a time), closed at the end of the process (:func:`~cosim.core.cleanup.at_exit`, also
+    in a process pool's worker). In a Dask worker its folder is in the
     worker's own, which Dask removes when the worker closes, and when a worker that died left
     it, at the start of the next worker (a Dask worker's process ends without running
     ``atexit``)."""
     runner = getattr(_RUNNERS, "runner", None)
     if runner is None:
         runner = _RUNNERS.runner = Runner(1, persistent=True, tmpdir=_dask_worker_folder())
-        atexit.register(runner.close)
+        at_exit(runner.close)
     return runner
 
 
