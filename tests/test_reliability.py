@@ -420,3 +420,34 @@ def test_rows_streamed_one_by_one_or_in_blocks_give_the_same_file_and_figures(tm
     assert replayed["rows"] == n and replayed["last_t"] == pytest.approx(rows[-1, 0])
     for key in ("sum_e2", "max_e", "max_p", "energy"):
         assert replayed[key] == pytest.approx(b[1][key], rel=1e-8)   # 10 digits in the file
+
+
+AT_EXIT_SCRIPT = """
+import multiprocessing, os, sys
+from cosim.core.cleanup import at_exit
+
+def say(what):
+    print(what, flush=True)
+
+def child():
+    at_exit(say, "pool child")
+
+if __name__ == "__main__":
+    at_exit(say, "parent")
+    p = multiprocessing.get_context("fork").Process(target=child)
+    p.start(); p.join()
+    pid = os.fork()
+    if pid == 0:
+        sys.exit(0)         # a forked child ending normally runs the atexit it inherited
+    os.waitpid(pid, 0)
+"""
+
+
+def test_what_a_process_registers_for_its_end_runs_once_and_in_it_alone(tmp_path):
+    """cosim.core.cleanup.at_exit: a multiprocessing child (no atexit there) runs its own, a
+    forked child that exits normally does not run its parent's, the parent runs it once."""
+    script = tmp_path / "ends.py"
+    script.write_text(AT_EXIT_SCRIPT)
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         check=True, cwd=Path(__file__).resolve().parents[1]).stdout
+    assert out.splitlines() == ["pool child", "parent"]
