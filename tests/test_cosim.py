@@ -24,8 +24,11 @@ def c_fmu(tmp_path_factory):
     return build_c_fmu.build(tmp_path_factory.mktemp("cfmu"))
 
 
-def rewrite_ssd(src: Path, dst: Path, old: str, new: str, extra: dict | None = None) -> Path:
-    """Copy an SSP with a text substitution in its SystemStructure.ssd (and extra members)."""
+def rewrite_ssd(src: Path, dst: Path, old: str, new: str, extra: dict | None = None,
+                stored: bool = False) -> Path:
+    """Copy an SSP with a text substitution in its SystemStructure.ssd (and extra members);
+    ``stored``: the .ssd not deflated, so that a substitution of the same length gives a file
+    of the same size."""
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
         for item in zin.infolist():
             data = zin.read(item.filename)
@@ -33,6 +36,8 @@ def rewrite_ssd(src: Path, dst: Path, old: str, new: str, extra: dict | None = N
                 text = data.decode()
                 assert old in text, old
                 data = text.replace(old, new, 1).encode()
+                if stored:
+                    item.compress_type = zipfile.ZIP_STORED
             zout.writestr(item, data)
         for name, data in (extra or {}).items():
             zout.writestr(name, data)
@@ -154,21 +159,6 @@ def _count_unpacking(monkeypatch) -> list:
     return seen
 
 
-def _stored_ssd_copy(src: Path, dst: Path, old: str, new: str) -> Path:
-    """A copy of an SSP whose SystemStructure.ssd is stored (not deflated) with one
-    substitution: a substitution of the same length gives a file of the same size."""
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename == "SystemStructure.ssd":
-                text = data.decode()
-                assert old in text, old
-                data = text.replace(old, new, 1).encode()
-                item.compress_type = zipfile.ZIP_STORED
-            zout.writestr(item, data)
-    return dst
-
-
 def test_the_runs_of_one_process_unpack_the_system_once(built, tmp_path, monkeypatch):
     """The second run of a system file reads, checks and unpacks nothing again and gives the
     same numbers to the last bit as a run that unpacks everything for itself."""
@@ -193,8 +183,9 @@ def test_a_system_file_rewritten_in_place_is_prepared_anew(built, tmp_path):
     from cosim.core.engine import prepared_system
 
     line = '<ssv:Parameter name="x0_dipper">\n                    <ssv:Real value="0.5" />'
-    a = _stored_ssd_copy(built["ssp"], tmp_path / "a.ssp", line, line)
-    b = _stored_ssd_copy(built["ssp"], tmp_path / "b.ssp", line, line.replace("0.5", "0.4"))
+    a = rewrite_ssd(built["ssp"], tmp_path / "a.ssp", line, line, stored=True)
+    b = rewrite_ssd(built["ssp"], tmp_path / "b.ssp", line, line.replace("0.5", "0.4"),
+                    stored=True)
     assert a.stat().st_size == b.stat().st_size and a.read_bytes() != b.read_bytes()
     path, cache = tmp_path / "system.ssp", tmp_path / "cache"
     path.write_bytes(a.read_bytes())
