@@ -210,14 +210,13 @@ def test_a_replacement_fmu_rewritten_in_place_is_read_again(built, tmp_path):
     load.write_bytes(Path(built["Payload"]).read_bytes())
     ok = run_cosim("progressive", "p", duration=0.05, ssp=built["ssp"], replace={"load": load})
     assert ok.error is None
-    with zipfile.ZipFile(load) as z:
-        info = z.getinfo("documentation/index.html")
+    from cosim.core.ssp import member_data_offset
+
+    with zipfile.ZipFile(load) as z, open(load, "rb") as raw:
+        start = member_data_offset(raw, z.getinfo("documentation/index.html"))
     stamp = load.stat()
     data = bytearray(load.read_bytes())
-    name_len, extra_len = int.from_bytes(data[info.header_offset + 26:info.header_offset + 28],
-                                         "little"), \
-        int.from_bytes(data[info.header_offset + 28:info.header_offset + 30], "little")
-    data[info.header_offset + 30 + name_len + extra_len + 10] ^= 0xFF
+    data[start + 10] ^= 0xFF
     load.write_bytes(bytes(data))
     os.utime(load, ns=(stamp.st_atime_ns, stamp.st_mtime_ns))
     bad = run_cosim("progressive", "p", duration=0.05, ssp=built["ssp"], replace={"load": load})

@@ -232,13 +232,18 @@ def safe_extract(archive: Path, dest: Path, what: str = "archive",
     return dest
 
 
-def _member_digest(raw, info: zipfile.ZipInfo) -> tuple:
-    """A member's method, sizes, CRC-32 and the SHA-256 of its compressed bytes, read from the
-    archive file ``raw`` after the member's local header (30 bytes, its name and extra
-    field)."""
+def member_data_offset(raw, info: zipfile.ZipInfo) -> int:
+    """Where a member's compressed bytes start in the archive file ``raw``: after its local
+    header (30 bytes, its name and extra field, whose lengths only that header gives)."""
     raw.seek(info.header_offset + 26)
     name_len, extra_len = struct.unpack("<HH", raw.read(4))
-    raw.seek(info.header_offset + 30 + name_len + extra_len)
+    return info.header_offset + 30 + name_len + extra_len
+
+
+def _member_digest(raw, info: zipfile.ZipInfo) -> tuple:
+    """A member's method, sizes, CRC-32 and the SHA-256 of its compressed bytes, read from the
+    archive file ``raw``."""
+    raw.seek(member_data_offset(raw, info))
     data = hashlib.sha256(raw.read(info.compress_size)).digest()
     return (info.compress_type, info.compress_size, info.file_size, info.CRC, data)
 
